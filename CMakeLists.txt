@@ -1,0 +1,79 @@
+cmake_minimum_required(VERSION 3.25)
+project(pirouette VERSION 0.1.0 DESCRIPTION "Real-time markerless multi-camera 3-D body tracking" LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+option(PIROUETTE_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(PIROUETTE_BUILD_BENCH "Build the Google Benchmark micro benchmarks" ON)
+
+list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
+include(PirouetteShaders)
+
+find_package(Threads REQUIRED)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(CLI11 REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(fmt REQUIRED)
+find_package(spdlog REQUIRED)
+find_package(Vulkan REQUIRED COMPONENTS glslangValidator)
+
+add_compile_options(-Wall -Wextra -Wpedantic)
+
+# --- pirouette_core: everything that is not Vulkan ------------------------------------------
+add_library(pirouette_core STATIC
+  host/core/error.cc
+  host/core/gaussian.cc
+  host/core/log.cc
+  host/core/parallel.cc
+)
+target_include_directories(pirouette_core PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}/host"
+                                                 "${CMAKE_CURRENT_SOURCE_DIR}")
+target_link_libraries(pirouette_core PUBLIC Eigen3::Eigen fmt::fmt spdlog::spdlog Threads::Threads)
+target_compile_definitions(pirouette_core PUBLIC PIROUETTE_VERSION="${PROJECT_VERSION}")
+
+# --- pirouette_compute: the Vulkan layer, the compute passes and their CPU references -------
+pirouette_add_shaders(pirouette_shaders
+  SOURCES shaders/particle_kl.comp
+  INCLUDE_DIRS "${CMAKE_CURRENT_SOURCE_DIR}")
+
+add_library(pirouette_compute STATIC
+  host/gpu/backend.cc
+  host/gpu/buffer.cc
+  host/gpu/command_batch.cc
+  host/gpu/compute_pipeline.cc
+  host/gpu/context.cc
+  host/gpu/devices.cc
+  host/gpu/instance.cc
+  pipelines/particle_kl/particle_kl.cc
+  pipelines/particle_kl/particle_kl_cpu.cc
+  pipelines/particle_kl/particle_kl_vulkan.cc
+  pipelines/particle_kl/random_batch.cc
+)
+target_link_libraries(pirouette_compute PUBLIC pirouette_core PRIVATE pirouette_shaders Vulkan::Headers ${CMAKE_DL_LIBS})
+# The loader is opened at run time (dlopen), so a machine without Vulkan still runs the CPU path.
+target_compile_definitions(pirouette_compute PRIVATE VULKAN_HPP_ENABLE_DYNAMIC_LOADER_TOOL=0
+                                                     VULKAN_HPP_NO_SPACESHIP_OPERATOR)
+
+# --- the command line -----------------------------------------------------------------------
+add_executable(pirouette
+  host/app/main.cc
+  host/app/cmd_bench.cc
+  host/app/cmd_demo.cc
+  host/app/cmd_devices.cc
+)
+target_link_libraries(pirouette PRIVATE pirouette_compute CLI11::CLI11 nlohmann_json::nlohmann_json)
+set_target_properties(pirouette PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")
+
+if(PIROUETTE_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(PIROUETTE_BUILD_BENCH)
+  add_subdirectory(bench)
+endif()

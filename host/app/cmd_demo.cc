@@ -1,0 +1,95 @@
+// `pirouette demo`: the main job on the built-in default. Today that is one particle_kl batch
+// (paper eq. 6) on the chosen backend with a known answer: particle p is the observed mixture
+// perturbed by noise growing with p, so the divergence must start at 0 and grow with p. On
+// Vulkan the batch is also checked against the CPU reference.
+#include <algorithm>
+#include <cmath>
+#include <memory>
+#include <numeric>
+#include <vector>
+
+#include <fmt/format.h>
+
+#include "app/commands.h"
+#include "core/timer.h"
+#include "pipelines/particle_kl/particle_kl.h"
+#include "pipelines/particle_kl/random_batch.h"
+
+namespace pirouette::app {
+namespace {
+
+std::vector<double> ranks(std::span<const double> values) {
+  std::vector<std::size_t> order(values.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) { return values[a] < values[b]; });
+  std::vector<double> rank(values.size());
+  for (std::size_t r = 0; r < order.size(); ++r) rank[order[r]] = static_cast<double>(r);
+  return rank;
+}
+
+// Spearman's rank correlation (no tie correction: the inputs here are continuous).
+double spearman(std::span<const double> a, std::span<const double> b) {
+  const auto ra = ranks(a);
+  const auto rb = ranks(b);
+  const double n = static_cast<double>(a.size());
+  double d2 = 0.0;
+  for (std::size_t i = 0; i < ra.size(); ++i) d2 += (ra[i] - rb[i]) * (ra[i] - rb[i]);
+  return 1.0 - 6.0 * d2 / (n * (n * n - 1.0));
+}
+
+struct DemoOptions {
+  uint32_t particles = 1000;
+  uint32_t blobs = 30;
+};
+
+void runDemo(const GlobalOptions& global, const DemoOptions& demo) {
+  const gpu::Backend backend = openBackend(global);
+  auto pass = particle_kl::createParticleKl(backend);
+  pass->resize(demo.particles, demo.blobs);
+  Rng rng(global.seed);
+  const std::vector<double> noise = particle_kl::fillPerturbedBatch(*pass, rng);
+
+  const Stopwatch watch;
+  const auto result = pass->run();
+  const double wall_ms = watch.seconds() * 1e3;
+  const std::vector<double> divergence(result.begin(), result.end());
+
+  fmt::print("pirouette demo: particle KL batch, D_KL(F||G) of paper eq. 6, {} particles x {} blobs\n",
+             demo.particles, demo.blobs);
+  fmt::print("  backend  {}\n", backend.describe());
+  const auto timings = pass->timings();
+  const double device_ms = timings.empty() ? wall_ms : timings.front().ms;
+  fmt::print("  time     {:.3f} ms for the batch ({:.3f} ms on the device), {:.2f} M particles/s\n", wall_ms, device_ms,
+             demo.particles / wall_ms * 1e-3);
+  const auto [lo, hi] = std::minmax_element(divergence.begin(), divergence.end());
+  fmt::print("  result   min {:.4g} (particle {}), max {:.4g} (particle {}); particle 0 is unperturbed\n", *lo,
+             lo - divergence.begin(), *hi, hi - divergence.begin());
+  fmt::print("  check    D_KL rises with the perturbation: Spearman rho = {:.4f}\n", spearman(divergence, noise));
+
+  if (backend.isVulkan()) {
+    auto reference = particle_kl::createParticleKl(gpu::Backend::cpu());
+    reference->resize(demo.particles, demo.blobs);
+    std::copy(pass->modelBlobs().begin(), pass->modelBlobs().end(), reference->modelBlobs().begin());
+    std::copy(pass->observedBlobs().begin(), pass->observedBlobs().end(), reference->observedBlobs().begin());
+    const auto expected = reference->run();
+    double worst = 0.0;
+    for (std::size_t p = 0; p < expected.size(); ++p) {
+      worst = std::max(worst, std::abs(divergence[p] - expected[p]) / std::max(1.0, std::abs(double{expected[p]})));
+    }
+    fmt::print("  check    Vulkan vs CPU reference: max relative difference {:.2e}\n", worst);
+  }
+}
+
+}  // namespace
+
+void addDemoCommand(CLI::App& app, const GlobalOptions& options) {
+  auto* command = app.add_subcommand("demo", "Run the main job on the built-in default");
+  auto demo = std::make_shared<DemoOptions>();
+  command->add_option("--particles", demo->particles, "Particles in the batch")
+      ->check(CLI::Range(1u, 1u << 22))
+      ->capture_default_str();
+  command->add_option("--blobs", demo->blobs, "Blobs per mixture")->check(CLI::Range(1u, 1024u))->capture_default_str();
+  command->callback([&options, demo] { runDemo(options, *demo); });
+}
+
+}  // namespace pirouette::app

@@ -1,0 +1,26 @@
+#pragma once
+// The subcommands of the `pirouette` command line, one file each.
+#include <cstdint>
+#include <string>
+
+#include <CLI/CLI.hpp>
+
+#include "gpu/backend.h"
+
+namespace pirouette::app {
+
+struct GlobalOptions {
+  std::string backend = "auto";
+  std::string device;
+  std::uint64_t seed = 1;
+  bool verbose = false;
+};
+
+gpu::ContextOptions contextOptions(const GlobalOptions& options);
+gpu::Backend openBackend(const GlobalOptions& options);
+
+void addDevicesCommand(CLI::App& app, const GlobalOptions& options);
+void addDemoCommand(CLI::App& app, const GlobalOptions& options);
+void addBenchCommand(CLI::App& app, const GlobalOptions& options);
+
+}  // namespace pirouette::app

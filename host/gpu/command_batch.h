@@ -1,0 +1,51 @@
+#pragma once
+// Records one command buffer of dispatches, submits it once and waits on one fence: the unit
+// of device work per frame (DESIGN §1). Stages bracketed by beginStage()/endStage() are timed
+// with one timestamp pair each.
+#include <span>
+#include <string>
+#include <vector>
+
+#include <vulkan/vulkan_raii.hpp>
+
+#include "core/timer.h"
+#include "gpu/compute_pipeline.h"
+#include "gpu/context.h"
+
+namespace pirouette::gpu {
+
+class CommandBatch {
+ public:
+  explicit CommandBatch(const Context& context, uint32_t max_stages = 16);
+
+  void begin();  // starts recording; the previous submission must have completed
+  void beginStage(const std::string& name);
+  void endStage();
+  void dispatch(const ComputePipeline& pipeline, std::span<const std::byte> push_constants, uint32_t groups_x,
+                uint32_t groups_y = 1, uint32_t groups_z = 1);
+  // Makes shader writes of earlier dispatches visible to later ones.
+  void computeBarrier();
+  // Ends recording, submits, waits; shader writes are then visible to the host.
+  void submitAndWait();
+
+  // Device time per stage of the last submission (empty without timestamp support).
+  std::vector<StageTiming> stageTimings() const;
+
+  template <typename T>
+  static std::span<const std::byte> bytesOf(const T& value) {
+    return std::as_bytes(std::span<const T, 1>(&value, 1));
+  }
+
+ private:
+  const Context& context_;
+  vk::raii::CommandPool pool_;
+  vk::raii::CommandBuffer commands_;
+  vk::raii::Fence fence_;
+  std::unique_ptr<vk::raii::QueryPool> queries_;
+  uint32_t max_stages_;
+  std::vector<std::string> stage_names_;
+  bool stage_open_ = false;
+  bool recording_ = false;
+};
+
+}  // namespace pirouette::gpu

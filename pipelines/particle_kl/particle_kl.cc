@@ -1,0 +1,47 @@
+#include "pipelines/particle_kl/particle_kl.h"
+
+#include <cmath>
+
+#include "core/error.h"
+#include "pipelines/particle_kl/particle_kl_cpu.h"
+#include "pipelines/particle_kl/particle_kl_vulkan.h"
+
+namespace pirouette::particle_kl {
+namespace {
+
+vec4 vec4Of(const Eigen::Vector3d& v, double w) {
+  return {static_cast<float>(v.x()), static_cast<float>(v.y()), static_cast<float>(v.z()), static_cast<float>(w)};
+}
+vec4 diagonalOf(const Eigen::Matrix3d& m, double w) { return vec4Of(m.diagonal(), w); }
+vec4 offDiagonalOf(const Eigen::Matrix3d& m) { return vec4Of(Eigen::Vector3d(m(0, 1), m(0, 2), m(1, 2)), 0.0); }
+
+}  // namespace
+
+ModelBlob packModelBlob(const Blob& blob) {
+  if (!(blob.weight >= 0.0)) throw Error("model blob weight must be ≥ 0");
+  if (!isSymmetricPositiveDefinite(blob.shape.cov)) throw Error("model blob covariance is not SPD");
+  return {vec4Of(blob.shape.mean, blob.weight), diagonalOf(blob.shape.cov, 0.0), offDiagonalOf(blob.shape.cov)};
+}
+
+ObservedBlob packObservedBlob(const Blob& blob) {
+  if (!(blob.weight > 0.0)) throw Error("observed blob weight must be > 0");
+  const GaussianPrecision3 g = toPrecision(blob.shape);
+  return {vec4Of(g.mean, std::log(blob.weight)), diagonalOf(g.precision, g.log_det_cov), offDiagonalOf(g.precision)};
+}
+
+Blob unpackModelBlob(const ModelBlob& packed) {
+  Blob blob;
+  blob.shape.mean = {packed.mean_weight.x, packed.mean_weight.y, packed.mean_weight.z};
+  const auto& d = packed.cov_diag;
+  const auto& o = packed.cov_off;
+  blob.shape.cov << d.x, o.x, o.y, o.x, d.y, o.z, o.y, o.z, d.z;
+  blob.weight = packed.mean_weight.w;
+  return blob;
+}
+
+std::unique_ptr<ParticleKl> createParticleKl(const gpu::Backend& backend) {
+  if (backend.isVulkan()) return std::make_unique<ParticleKlVulkan>(backend.context());
+  return std::make_unique<ParticleKlCpu>();
+}
+
+}  // namespace pirouette::particle_kl

@@ -1,0 +1,55 @@
+#pragma once
+// The particle_kl pass: D_KL(F‖G) of paper eq. 6 for a batch of particles, each with B model
+// blobs, against one observed mixture of B blobs with fixed correspondences f_i ↔ g_i.
+//
+// Two implementations behind one interface: ParticleKlCpu (the reference, Eigen, double) and
+// ParticleKlVulkan (shaders/particle_kl.comp). Inputs are written in place into the pass's own
+// buffers (persistently mapped on Vulkan), so a frame costs no allocation and no copy.
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "core/gaussian.h"
+#include "core/timer.h"
+#include "gpu/backend.h"
+#include "pipelines/particle_kl/particle_kl_layout.h"
+
+namespace pirouette::particle_kl {
+
+// Throws Error for a negative weight or a covariance that is not SPD.
+ModelBlob packModelBlob(const Blob& blob);
+// Inverts Σ in double on the host; throws Error for a non-positive weight or a non-SPD Σ.
+ObservedBlob packObservedBlob(const Blob& blob);
+Blob unpackModelBlob(const ModelBlob& packed);
+
+class ParticleKl {
+ public:
+  virtual ~ParticleKl() = default;
+
+  // (Re)allocates for `particles` × `blobs`. The only place the pass allocates.
+  virtual void resize(uint32_t particles, uint32_t blobs) = 0;
+  uint32_t particleCount() const { return particles_; }
+  uint32_t blobCount() const { return blobs_; }
+
+  // particleCount() × blobCount() blobs, particle-major; write them before run().
+  virtual std::span<ModelBlob> modelBlobs() = 0;
+  // blobCount() blobs, the frame's observed mixture.
+  virtual std::span<ObservedBlob> observedBlobs() = 0;
+  // Evaluates the batch; the span (one divergence per particle) stays valid until the next
+  // resize() or run().
+  virtual std::span<const float> run() = 0;
+
+  virtual std::string name() const = 0;
+  // Per-stage times of the last run(): device timestamps on Vulkan, wall clock on the CPU.
+  virtual std::vector<StageTiming> timings() const = 0;
+
+ protected:
+  uint32_t particles_ = 0;
+  uint32_t blobs_ = 0;
+};
+
+std::unique_ptr<ParticleKl> createParticleKl(const gpu::Backend& backend);
+
+}  // namespace pirouette::particle_kl

@@ -1,0 +1,29 @@
+#pragma once
+#include <vector>
+
+#include "pipelines/particle_kl/particle_kl.h"
+
+namespace pirouette::particle_kl {
+
+// The reference: each packed blob is widened to double and evaluated with the closed form of
+// core/gaussian.h; particles are spread over the CPU threads.
+class ParticleKlCpu final : public ParticleKl {
+ public:
+  void resize(uint32_t particles, uint32_t blobs) override;
+  std::span<ModelBlob> modelBlobs() override { return model_; }
+  std::span<ObservedBlob> observedBlobs() override { return observed_; }
+  std::span<const float> run() override;
+  std::string name() const override { return "cpu"; }
+  std::vector<StageTiming> timings() const override { return timings_; }
+
+ private:
+  std::vector<ModelBlob> model_;
+  std::vector<ObservedBlob> observed_;
+  std::vector<float> divergence_;
+  std::vector<StageTiming> timings_;
+};
+
+// D_KL(F‖G) of one particle from packed inputs, in double: the value the shader must match.
+double referenceDivergence(std::span<const ModelBlob> model, std::span<const ObservedBlob> observed);
+
+}  // namespace pirouette::particle_kl
