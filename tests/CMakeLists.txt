@@ -1,1 +1,17 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
 
+add_executable(pirouette_tests
+  core/gaussian_test.cc
+  gpu/context_test.cc
+  pipelines/particle_kl_test.cc
+  cli/cli_test.cc
+)
+target_include_directories(pirouette_tests PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}")
+target_link_libraries(pirouette_tests PRIVATE pirouette_compute GTest::gtest_main nlohmann_json::nlohmann_json)
+target_compile_definitions(pirouette_tests PRIVATE
+  PIROUETTE_BINARY="$<TARGET_FILE:pirouette>"
+  VULKAN_HPP_ENABLE_DYNAMIC_LOADER_TOOL=0)
+add_dependencies(pirouette_tests pirouette)
+
+gtest_discover_tests(pirouette_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)

@@ -1,6 +1,8 @@
 #include "core/gaussian.h"
 
+#include <algorithm>
 #include <cmath>
+#include <vector>
 #include <numbers>
 
 #include <Eigen/Cholesky>
@@ -32,20 +34,22 @@ double logDeterminant(const Eigen::Matrix3d& spd) {
   return 2.0 * llt.matrixLLT().diagonal().array().log().sum();
 }
 
-GaussianPrecision3 toPrecision(const Gaussian3& g) {
+WhitenedGaussian3 whiten(const Gaussian3& g) {
   const auto llt = choleskyOrThrow(g.cov);
-  return {g.mean, llt.solve(Eigen::Matrix3d::Identity()),
-          2.0 * llt.matrixLLT().diagonal().array().log().sum()};
+  const Eigen::Matrix3d l = llt.matrixL();
+  return {g.mean, l.triangularView<Eigen::Lower>().solve(Eigen::Matrix3d::Identity()),
+          2.0 * l.diagonal().array().log().sum()};
 }
 
-double klDivergence(const Gaussian3& f, const GaussianPrecision3& g) {
-  const Eigen::Vector3d diff = g.mean - f.mean;
-  const double trace = (g.precision * f.cov).trace();
-  const double mahalanobis = diff.dot(g.precision * diff);
-  return 0.5 * (g.log_det_cov - logDeterminant(f.cov) - kDim + trace + mahalanobis);
+double klDivergence(const Gaussian3& f, const WhitenedGaussian3& g) {
+  const Eigen::Matrix3d l_f = choleskyOrThrow(f.cov).matrixL();
+  const double log_det_f = 2.0 * l_f.diagonal().array().log().sum();
+  const double trace = (g.whitening * l_f).squaredNorm();
+  const double mahalanobis = (g.whitening * (g.mean - f.mean)).squaredNorm();
+  return 0.5 * (g.log_det_cov - log_det_f - kDim + trace + mahalanobis);
 }
 
-double klDivergence(const Gaussian3& f, const Gaussian3& g) { return klDivergence(f, toPrecision(g)); }
+double klDivergence(const Gaussian3& f, const Gaussian3& g) { return klDivergence(f, whiten(g)); }
 
 double matchedMixtureKl(std::span<const Blob> model, std::span<const Blob> observed) {
   if (model.size() != observed.size()) throw Error("matched mixtures must have as many blobs");
@@ -60,9 +64,9 @@ double matchedMixtureKl(std::span<const Blob> model, std::span<const Blob> obser
 }
 
 double logDensity(const Gaussian3& g, const Eigen::Vector3d& x) {
-  const GaussianPrecision3 p = toPrecision(g);
-  const Eigen::Vector3d d = x - g.mean;
-  return -0.5 * (kDim * std::log(2.0 * std::numbers::pi) + p.log_det_cov + d.dot(p.precision * d));
+  const WhitenedGaussian3 w = whiten(g);
+  const double mahalanobis = (w.whitening * (x - g.mean)).squaredNorm();
+  return -0.5 * (kDim * std::log(2.0 * std::numbers::pi) + w.log_det_cov + mahalanobis);
 }
 
 double logDensity(std::span<const Blob> mixture, const Eigen::Vector3d& x) {

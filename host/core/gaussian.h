@@ -9,6 +9,11 @@
 // Paper eq. 7 as printed has Σf⁻¹ in the trace and the Mahalanobis term and ln|Σf|/|Σg|, which
 // is D_KL(g‖f); we do not use it. A convenient consequence of our direction: only the observed
 // blobs are inverted, and they are shared by all particles of a frame.
+//
+// Numerics: with Σg = L Lᵀ (Cholesky) and the whitening matrix U = L⁻¹, Σg⁻¹ = UᵀU, so
+//   (μg − μf)ᵀ Σg⁻¹ (μg − μf) = ‖U (μg − μf)‖²   and   tr(Σg⁻¹ Σf) = ‖U Lf‖²_F
+// for any square root Lf of Σf. Both are sums of squares: no cancellation, which matters in
+// float32 on the device (an explicit Σg⁻¹ loses ~cond(Σg)·ε there).
 #include <span>
 
 #include <Eigen/Core>
@@ -22,10 +27,10 @@ struct Gaussian3 {
   Eigen::Matrix3d cov = Eigen::Matrix3d::Identity();
 };
 
-// A Gaussian in information form: what the KL needs of the second argument.
-struct GaussianPrecision3 {
+// A Gaussian in whitened form: what the KL needs of its second argument.
+struct WhitenedGaussian3 {
   Eigen::Vector3d mean = Eigen::Vector3d::Zero();
-  Eigen::Matrix3d precision = Eigen::Matrix3d::Identity();  // Σ⁻¹
+  Eigen::Matrix3d whitening = Eigen::Matrix3d::Identity();  // U = L⁻¹, lower-triangular
   double log_det_cov = 0.0;                                  // ln|Σ|
 };
 
@@ -38,10 +43,10 @@ struct Blob {
 bool isSymmetricPositiveDefinite(const Eigen::Matrix3d& cov);
 
 // Throws Error when cov is not symmetric positive definite.
-GaussianPrecision3 toPrecision(const Gaussian3& g);
+WhitenedGaussian3 whiten(const Gaussian3& g);
 double logDeterminant(const Eigen::Matrix3d& spd);
 
-double klDivergence(const Gaussian3& f, const GaussianPrecision3& g);
+double klDivergence(const Gaussian3& f, const WhitenedGaussian3& g);
 double klDivergence(const Gaussian3& f, const Gaussian3& g);
 
 // Paper eq. 6: Σ_i α_i (D_KL(f_i‖g_i) + ln(α_i/β_i)), with f_i ↔ g_i in order. Components of

@@ -13,20 +13,21 @@ vec4 vec4Of(const Eigen::Vector3d& v, double w) {
   return {static_cast<float>(v.x()), static_cast<float>(v.y()), static_cast<float>(v.z()), static_cast<float>(w)};
 }
 vec4 diagonalOf(const Eigen::Matrix3d& m, double w) { return vec4Of(m.diagonal(), w); }
-vec4 offDiagonalOf(const Eigen::Matrix3d& m) { return vec4Of(Eigen::Vector3d(m(0, 1), m(0, 2), m(1, 2)), 0.0); }
+vec4 upperOf(const Eigen::Matrix3d& m) { return vec4Of(Eigen::Vector3d(m(0, 1), m(0, 2), m(1, 2)), 0.0); }
+vec4 lowerOf(const Eigen::Matrix3d& m) { return vec4Of(Eigen::Vector3d(m(1, 0), m(2, 0), m(2, 1)), 0.0); }
 
 }  // namespace
 
 ModelBlob packModelBlob(const Blob& blob) {
   if (!(blob.weight >= 0.0)) throw Error("model blob weight must be ≥ 0");
   if (!isSymmetricPositiveDefinite(blob.shape.cov)) throw Error("model blob covariance is not SPD");
-  return {vec4Of(blob.shape.mean, blob.weight), diagonalOf(blob.shape.cov, 0.0), offDiagonalOf(blob.shape.cov)};
+  return {vec4Of(blob.shape.mean, blob.weight), diagonalOf(blob.shape.cov, 0.0), upperOf(blob.shape.cov)};
 }
 
 ObservedBlob packObservedBlob(const Blob& blob) {
   if (!(blob.weight > 0.0)) throw Error("observed blob weight must be > 0");
-  const GaussianPrecision3 g = toPrecision(blob.shape);
-  return {vec4Of(g.mean, std::log(blob.weight)), diagonalOf(g.precision, g.log_det_cov), offDiagonalOf(g.precision)};
+  const WhitenedGaussian3 g = whiten(blob.shape);
+  return {vec4Of(g.mean, std::log(blob.weight)), diagonalOf(g.whitening, g.log_det_cov), lowerOf(g.whitening)};
 }
 
 Blob unpackModelBlob(const ModelBlob& packed) {

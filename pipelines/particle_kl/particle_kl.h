@@ -20,7 +20,7 @@ namespace pirouette::particle_kl {
 
 // Throws Error for a negative weight or a covariance that is not SPD.
 ModelBlob packModelBlob(const Blob& blob);
-// Inverts Σ in double on the host; throws Error for a non-positive weight or a non-SPD Σ.
+// Whitens Σ in double on the host; throws Error for a non-positive weight or a non-SPD Σ.
 ObservedBlob packObservedBlob(const Blob& blob);
 Blob unpackModelBlob(const ModelBlob& packed);
 

@@ -8,12 +8,12 @@
 namespace pirouette::particle_kl {
 namespace {
 
-GaussianPrecision3 unpackObserved(const ObservedBlob& packed) {
-  GaussianPrecision3 g;
+WhitenedGaussian3 unpackObserved(const ObservedBlob& packed) {
+  WhitenedGaussian3 g;
   g.mean = {packed.mean_log_weight.x, packed.mean_log_weight.y, packed.mean_log_weight.z};
-  const auto& d = packed.precision_diag;
-  const auto& o = packed.precision_off;
-  g.precision << d.x, o.x, o.y, o.x, d.y, o.z, o.y, o.z, d.z;
+  const auto& d = packed.whitening_diag;
+  const auto& o = packed.whitening_off;
+  g.whitening << d.x, 0, 0, o.x, d.y, 0, o.y, o.z, d.z;
   g.log_det_cov = d.w;
   return g;
 }

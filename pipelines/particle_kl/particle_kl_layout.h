@@ -1,8 +1,8 @@
 // Buffers of the particle_kl pass, shared by shaders/particle_kl.comp and the host classes.
 //
 // Binding 0: model blobs F, particle-major: blob b of particle p at [p * blob_count + b].
-// Binding 1: observed blobs G (one mixture per frame), already in information form: the
-//            host inverts each Σg once, so no particle ever does.
+// Binding 1: observed blobs G (one mixture per frame), already whitened: the host factors
+//            each Σg once (host/core/gaussian.h explains why), so no particle ever does.
 // Binding 2: out, D_KL(F‖G) of paper eq. 6 per particle.
 // When forward kinematics moves onto the device, binding 0 becomes poses + the appearance
 // model and the blobs are produced in registers; the KL code (shaders/common/kl.glsl) keeps
@@ -28,15 +28,15 @@ PIROUETTE_CHECK_SIZE(ModelBlob, 48)
 PIROUETTE_CHECK_OFFSET(ModelBlob, cov_diag, 16)
 PIROUETTE_CHECK_OFFSET(ModelBlob, cov_off, 32)
 
-// One observed blob g_j in information form.
+// One observed blob g_j, whitened: U = L⁻¹ (lower-triangular) where Σ = L Lᵀ.
 struct ObservedBlob {
   vec4 mean_log_weight;  // xyz = μ (m), w = ln β
-  vec4 precision_diag;   // (Σ⁻¹)xx, (Σ⁻¹)yy, (Σ⁻¹)zz, w = ln|Σ|
-  vec4 precision_off;    // (Σ⁻¹)xy, (Σ⁻¹)xz, (Σ⁻¹)yz, unused
+  vec4 whitening_diag;   // U00, U11, U22, w = ln|Σ|
+  vec4 whitening_off;    // U10, U20, U21, unused
 };
 PIROUETTE_CHECK_SIZE(ObservedBlob, 48)
-PIROUETTE_CHECK_OFFSET(ObservedBlob, precision_diag, 16)
-PIROUETTE_CHECK_OFFSET(ObservedBlob, precision_off, 32)
+PIROUETTE_CHECK_OFFSET(ObservedBlob, whitening_diag, 16)
+PIROUETTE_CHECK_OFFSET(ObservedBlob, whitening_off, 32)
 
 struct ParticleKlParams {
   uint particle_count;

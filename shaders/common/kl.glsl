@@ -1,25 +1,49 @@
-// D_KL(f‖g) between a model blob and an observed blob in information form (see
-// host/core/gaussian.h for the direction and the formula), and the blob's term of eq. 6.
+// D_KL(f‖g) between a model blob and a whitened observed blob, and the blob's term of eq. 6.
+// Same formula as host/core/gaussian.h: sums of squares only, so float32 loses nothing to
+// cancellation however elongated the blobs are.
 #ifndef PIROUETTE_SHADERS_COMMON_KL_GLSL
 #define PIROUETTE_SHADERS_COMMON_KL_GLSL
 
-mat3 symmetricMat3(vec3 diag, vec3 off) {
-  // off = (xy, xz, yz)
-  return mat3(diag.x, off.x, off.y,
-              off.x, diag.y, off.z,
-              off.y, off.z, diag.z);
+// Lower-triangular 3×3 as two vec3: diag = (m00, m11, m22), low = (m10, m20, m21).
+struct Lower3 {
+  vec3 diag;
+  vec3 low;
+};
+
+// Cholesky factor of the SPD matrix with diagonal `d` and upper part `u` = (a01, a02, a12).
+Lower3 cholesky(vec3 d, vec3 u) {
+  const float l00 = sqrt(d.x);
+  const float l10 = u.x / l00;
+  const float l20 = u.y / l00;
+  const float l11 = sqrt(d.y - l10 * l10);
+  const float l21 = (u.z - l20 * l10) / l11;
+  const float l22 = sqrt(d.z - l20 * l20 - l21 * l21);
+  return Lower3(vec3(l00, l11, l22), vec3(l10, l20, l21));
+}
+
+// ‖A·B‖²_F for lower-triangular A, B.
+float productSquaredNorm(Lower3 a, Lower3 b) {
+  const float m00 = a.diag.x * b.diag.x;
+  const float m10 = a.low.x * b.diag.x + a.diag.y * b.low.x;
+  const float m11 = a.diag.y * b.diag.y;
+  const float m20 = a.low.y * b.diag.x + a.low.z * b.low.x + a.diag.z * b.low.y;
+  const float m21 = a.low.z * b.diag.y + a.diag.z * b.low.z;
+  const float m22 = a.diag.z * b.diag.z;
+  return m00 * m00 + m10 * m10 + m11 * m11 + m20 * m20 + m21 * m21 + m22 * m22;
+}
+
+vec3 lowerTimes(Lower3 a, vec3 v) {
+  return vec3(a.diag.x * v.x, a.low.x * v.x + a.diag.y * v.y, a.low.y * v.x + a.low.z * v.y + a.diag.z * v.z);
 }
 
 float klGaussian(ModelBlob f, ObservedBlob g) {
-  const mat3 cov_f = symmetricMat3(f.cov_diag.xyz, f.cov_off.xyz);
-  const mat3 precision_g = symmetricMat3(g.precision_diag.xyz, g.precision_off.xyz);
-  const vec3 diff = g.mean_log_weight.xyz - f.mean_weight.xyz;
-  // tr(A·B) for symmetric A, B is the sum of their element-wise product.
-  const vec3 trace_rows = precision_g[0] * cov_f[0] + precision_g[1] * cov_f[1] + precision_g[2] * cov_f[2];
-  const float trace = trace_rows.x + trace_rows.y + trace_rows.z;
-  const float mahalanobis = dot(diff, precision_g * diff);
-  const float log_det_f = log(determinant(cov_f));
-  return 0.5 * (g.precision_diag.w - log_det_f - 3.0 + trace + mahalanobis);
+  const Lower3 l_f = cholesky(f.cov_diag.xyz, f.cov_off.xyz);
+  const Lower3 u_g = Lower3(g.whitening_diag.xyz, g.whitening_off.xyz);
+  const float log_det_f = 2.0 * log(l_f.diag.x * l_f.diag.y * l_f.diag.z);
+  const vec3 whitened_diff = lowerTimes(u_g, g.mean_log_weight.xyz - f.mean_weight.xyz);
+  const float trace = productSquaredNorm(u_g, l_f);
+  const float mahalanobis = dot(whitened_diff, whitened_diff);
+  return 0.5 * (g.whitening_diag.w - log_det_f - 3.0 + trace + mahalanobis);
 }
 
 // α (D_KL(f‖g) + ln α − ln β); a blob of zero weight contributes nothing.

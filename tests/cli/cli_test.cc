@@ -1,0 +1,91 @@
+// The command line as a user meets it: the built binary run as a subprocess.
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "support/run_cli.h"
+
+namespace pirouette {
+namespace {
+
+using testing::runCli;
+
+// Hides every Vulkan driver from the loader: the machine then has no Vulkan device.
+constexpr const char* kNoDevice = "VK_ICD_FILENAMES=/nonexistent/icd.json";
+
+int lineCount(const std::string& text) { return static_cast<int>(std::count(text.begin(), text.end(), '\n')); }
+
+TEST(Cli, HelpAndVersion) {
+  const auto help = runCli("--help");
+  EXPECT_EQ(help.exit_code, 0);
+  for (const char* command : {"devices", "demo", "bench"}) EXPECT_NE(help.out.find(command), std::string::npos);
+  const auto version = runCli("--version");
+  EXPECT_EQ(version.exit_code, 0);
+  EXPECT_EQ(version.out.rfind("pirouette ", 0), 0u) << version.out;
+}
+
+TEST(Cli, UsageErrorsAreOneLineAndExitTwo) {
+  for (const char* args : {"--frobnicate", "", "--backend cuda demo", "bench kl --particles abc",
+                           "bench kl --particles 0", "bench", "demo --blobs -3"}) {
+    const auto result = runCli(args);
+    EXPECT_EQ(result.exit_code, 2) << "pirouette " << args << "\n" << result.err;
+    EXPECT_EQ(lineCount(result.err), 1) << "pirouette " << args << "\n" << result.err;
+  }
+}
+
+TEST(Cli, DevicesListsLavapipeAndMarksTheChoice) {
+  const auto result = runCli("devices");
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  EXPECT_NE(result.out.find("llvmpipe"), std::string::npos) << result.out;
+  EXPECT_EQ(result.out.find('*'), 0u) << result.out;  // one device here: the first line is the chosen one
+}
+
+TEST(Cli, BenchKlJsonHasBothBackends) {
+  const auto result = runCli("bench kl --json --seconds 0.05 --particles 1000 --blobs 30");
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  const auto report = nlohmann::json::parse(result.out);
+  EXPECT_EQ(report["particles"], 1000);
+  EXPECT_EQ(report["blobs"], 30);
+  EXPECT_GT(report["cpu"]["particles_per_s"].get<double>(), 0.0);
+  EXPECT_GT(report["vulkan"]["particles_per_s"].get<double>(), 0.0);
+  EXPECT_LT(report["vulkan"]["max_relative_difference_vs_cpu"].get<double>(), 1e-4);
+}
+
+TEST(Cli, DemoRunsCleanUnderTheValidationLayer) {
+  const auto result = runCli("demo", "PIROUETTE_VALIDATION=1");
+  EXPECT_EQ(result.exit_code, 0) << result.err;
+  EXPECT_NE(result.out.find("backend  vulkan"), std::string::npos) << result.out;
+  EXPECT_EQ(result.err.find("validation"), std::string::npos) << result.err;
+}
+
+TEST(Cli, WithoutADeviceAutoSaysSoOnceAndRunsOnTheCpu) {
+  const auto result = runCli("demo --particles 200", kNoDevice);
+  EXPECT_EQ(result.exit_code, 0) << result.err;
+  EXPECT_EQ(lineCount(result.err), 1) << result.err;
+  EXPECT_NE(result.err.find("CPU reference"), std::string::npos) << result.err;
+  EXPECT_NE(result.out.find("backend  cpu"), std::string::npos) << result.out;
+}
+
+TEST(Cli, WithoutALoaderAutoFallsBackToo) {
+  const auto result = runCli("demo --particles 200", "PIROUETTE_VULKAN_LOADER=/nonexistent/libvulkan.so.1");
+  EXPECT_EQ(result.exit_code, 0) << result.err;
+  EXPECT_NE(result.err.find("no Vulkan loader"), std::string::npos) << result.err;
+  EXPECT_NE(result.out.find("backend  cpu"), std::string::npos) << result.out;
+}
+
+TEST(Cli, BackendVulkanWithoutADeviceFailsClearly) {
+  const auto result = runCli("--backend vulkan demo", kNoDevice);
+  EXPECT_EQ(result.exit_code, 1);
+  EXPECT_NE(result.err.find("--backend vulkan"), std::string::npos) << result.err;
+  EXPECT_TRUE(result.out.empty()) << result.out;
+}
+
+TEST(Cli, BenchWithoutADeviceReportsVulkanUnavailable) {
+  const auto result = runCli("bench kl --json --seconds 0.01 --particles 100", kNoDevice);
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  const auto report = nlohmann::json::parse(result.out);
+  EXPECT_TRUE(report["vulkan"].contains("unavailable"));
+  EXPECT_GT(report["cpu"]["particles_per_s"].get<double>(), 0.0);
+}
+
+}  // namespace
+}  // namespace pirouette
