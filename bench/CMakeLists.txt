@@ -1,1 +1,6 @@
+find_package(benchmark REQUIRED)
 
+add_executable(pirouette_micro micro_kl.cc)
+target_link_libraries(pirouette_micro PRIVATE pirouette_compute benchmark::benchmark)
+target_compile_definitions(pirouette_micro PRIVATE VULKAN_HPP_ENABLE_DYNAMIC_LOADER_TOOL=0)
+set_target_properties(pirouette_micro PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")

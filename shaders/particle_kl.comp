@@ -15,10 +15,9 @@ layout(push_constant) uniform Push { ParticleKlParams params; };
 void main() {
   const uint particle = gl_GlobalInvocationID.x;
   if (particle >= params.particle_count) return;
-  const uint first = particle * params.blob_count;
   float total = 0.0;
   for (uint b = 0; b < params.blob_count; ++b) {
-    total += matchedBlobTerm(model_blobs[first + b], observed_blobs[b]);
+    total += matchedBlobTerm(model_blobs[PARTICLE_KL_MODEL_INDEX(particle, b, params.particle_count)], observed_blobs[b]);
   }
   divergence[particle] = total;
 }

@@ -85,8 +85,8 @@ void runBenchKl(const GlobalOptions& global, const BenchKlOptions& bench) {
     std::copy(cpu->observedBlobs().begin(), cpu->observedBlobs().end(), vulkan->observedBlobs().begin());
     vulkan_result = measure(*vulkan, bench.seconds);
     report["vulkan"] = toJson(*vulkan_result, bench.particles);
-    report["vulkan"]["device"] = backend.context().info().name;
-    report["vulkan"]["driver"] = backend.context().info().driver_info;
+    report["vulkan"]["device"] = backend.context()->info().name;
+    report["vulkan"]["driver"] = backend.context()->info().driver_info;
     double worst = 0.0;
     const auto expected = cpu->run();
     const auto actual = vulkan->run();

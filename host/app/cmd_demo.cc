@@ -49,18 +49,27 @@ void runDemo(const GlobalOptions& global, const DemoOptions& demo) {
   Rng rng(global.seed);
   const std::vector<double> noise = particle_kl::fillPerturbedBatch(*pass, rng);
 
-  const Stopwatch watch;
-  const auto result = pass->run();
-  const double wall_ms = watch.seconds() * 1e3;
+  // The first run includes cold caches; report the median of a few.
+  constexpr int kRuns = 21;
+  std::vector<double> wall_ms, device_ms;
+  std::span<const float> result;
+  for (int run = 0; run < kRuns; ++run) {
+    const Stopwatch watch;
+    result = pass->run();
+    wall_ms.push_back(watch.seconds() * 1e3);
+    const auto timings = pass->timings();
+    device_ms.push_back(timings.empty() ? wall_ms.back() : timings.front().ms);
+  }
+  std::sort(wall_ms.begin(), wall_ms.end());
+  std::sort(device_ms.begin(), device_ms.end());
+  const double median_ms = wall_ms[kRuns / 2];
   const std::vector<double> divergence(result.begin(), result.end());
 
   fmt::print("pirouette demo: particle KL batch, D_KL(F||G) of paper eq. 6, {} particles x {} blobs\n",
              demo.particles, demo.blobs);
   fmt::print("  backend  {}\n", backend.describe());
-  const auto timings = pass->timings();
-  const double device_ms = timings.empty() ? wall_ms : timings.front().ms;
-  fmt::print("  time     {:.3f} ms for the batch ({:.3f} ms on the device), {:.2f} M particles/s\n", wall_ms, device_ms,
-             demo.particles / wall_ms * 1e-3);
+  fmt::print("  time     {:.3f} ms per batch ({:.3f} ms on the device), {:.2f} M particles/s; median of {} runs\n",
+             median_ms, device_ms[kRuns / 2], demo.particles / median_ms * 1e-3, kRuns);
   const auto [lo, hi] = std::minmax_element(divergence.begin(), divergence.end());
   fmt::print("  result   min {:.4g} (particle {}), max {:.4g} (particle {}); particle 0 is unperturbed\n", *lo,
              lo - divergence.begin(), *hi, hi - divergence.begin());

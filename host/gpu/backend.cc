@@ -34,9 +34,9 @@ Backend Backend::open(BackendKind kind, const ContextOptions& options) {
   }
 }
 
-Context& Backend::context() const {
+const std::shared_ptr<Context>& Backend::context() const {
   if (!context_) throw Error("the CPU backend has no Vulkan context");
-  return *context_;
+  return context_;
 }
 
 std::string Backend::describe() const {

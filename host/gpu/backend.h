@@ -25,7 +25,9 @@ class Backend {
   static Backend vulkan(std::shared_ptr<Context> context) { return Backend(std::move(context)); }
 
   bool isVulkan() const { return context_ != nullptr; }
-  Context& context() const;  // throws Error on the CPU backend
+  // The device, shared: passes keep it alive for as long as they exist. Throws Error on the
+  // CPU backend.
+  const std::shared_ptr<Context>& context() const;
   // "vulkan: llvmpipe (LLVM 15.0.6, 256 bits)" or "cpu: reference, 2 threads".
   std::string describe() const;
 

@@ -33,8 +33,12 @@ class ParticleKl {
   uint32_t particleCount() const { return particles_; }
   uint32_t blobCount() const { return blobs_; }
 
-  // particleCount() × blobCount() blobs, particle-major; write them before run().
+  // particleCount() × blobCount() blobs in the device order (particle_kl_layout.h); write
+  // them through modelBlob() before run().
   virtual std::span<ModelBlob> modelBlobs() = 0;
+  ModelBlob& modelBlob(uint32_t particle, uint32_t blob) {
+    return modelBlobs()[PARTICLE_KL_MODEL_INDEX(std::size_t{particle}, blob, particles_)];
+  }
   // blobCount() blobs, the frame's observed mixture.
   virtual std::span<ObservedBlob> observedBlobs() = 0;
   // Evaluates the batch; the span (one divergence per particle) stays valid until the next

@@ -20,10 +20,11 @@ WhitenedGaussian3 unpackObserved(const ObservedBlob& packed) {
 
 }  // namespace
 
-double referenceDivergence(std::span<const ModelBlob> model, std::span<const ObservedBlob> observed) {
+double referenceDivergence(std::span<const ModelBlob> model, uint32_t particle, uint32_t particle_count,
+                           std::span<const ObservedBlob> observed) {
   double total = 0.0;
-  for (std::size_t b = 0; b < model.size(); ++b) {
-    const Blob f = unpackModelBlob(model[b]);
+  for (uint32_t b = 0; b < observed.size(); ++b) {
+    const Blob f = unpackModelBlob(model[PARTICLE_KL_MODEL_INDEX(std::size_t{particle}, b, particle_count)]);
     if (f.weight == 0.0) continue;
     const double log_beta = observed[b].mean_log_weight.w;
     total += f.weight * (klDivergence(f.shape, unpackObserved(observed[b])) + std::log(f.weight) - log_beta);
@@ -43,8 +44,7 @@ std::span<const float> ParticleKlCpu::run() {
   const Stopwatch watch;
   parallelFor(particles_, [&](std::size_t begin, std::size_t end) {
     for (std::size_t p = begin; p < end; ++p) {
-      const std::span<const ModelBlob> blobs(model_.data() + p * blobs_, blobs_);
-      divergence_[p] = static_cast<float>(referenceDivergence(blobs, observed_));
+      divergence_[p] = static_cast<float>(referenceDivergence(model_, static_cast<uint32_t>(p), particles_, observed_));
     }
   });
   timings_ = {{"particle_kl", watch.seconds() * 1e3}};

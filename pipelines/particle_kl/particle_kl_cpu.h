@@ -24,6 +24,8 @@ class ParticleKlCpu final : public ParticleKl {
 };
 
 // D_KL(F‖G) of one particle from packed inputs, in double: the value the shader must match.
-double referenceDivergence(std::span<const ModelBlob> model, std::span<const ObservedBlob> observed);
+// `model` holds the blobs of all `particle_count` particles in device order.
+double referenceDivergence(std::span<const ModelBlob> model, uint32_t particle, uint32_t particle_count,
+                           std::span<const ObservedBlob> observed);
 
 }  // namespace pirouette::particle_kl

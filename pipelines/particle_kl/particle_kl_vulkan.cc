@@ -7,10 +7,10 @@ uint32_t groupsFor(uint32_t particles) { return (particles + PARTICLE_KL_GROUP_S
 
 }  // namespace
 
-ParticleKlVulkan::ParticleKlVulkan(const gpu::Context& context)
-    : context_(context),
-      pipeline_(context, {"particle_kl", 3, sizeof(ParticleKlParams)}),
-      batch_(context) {
+ParticleKlVulkan::ParticleKlVulkan(std::shared_ptr<const gpu::Context> context)
+    : context_(std::move(context)),
+      pipeline_(*context_, {"particle_kl", 3, sizeof(ParticleKlParams)}),
+      batch_(*context_) {
   resize(1, 1);
   modelBlobs()[0] = packModelBlob({});
   observedBlobs()[0] = packObservedBlob({});
@@ -20,9 +20,9 @@ ParticleKlVulkan::ParticleKlVulkan(const gpu::Context& context)
 void ParticleKlVulkan::resize(uint32_t particles, uint32_t blobs) {
   const std::size_t model_count = std::size_t{particles} * blobs;
   buffers_.reset();  // release the old memory first: resizing may be large
-  buffers_.emplace(Buffers{gpu::Buffer(context_, model_count * sizeof(ModelBlob), gpu::BufferRole::kInput),
-                           gpu::Buffer(context_, blobs * sizeof(ObservedBlob), gpu::BufferRole::kInput),
-                           gpu::Buffer(context_, particles * sizeof(float), gpu::BufferRole::kReadback)});
+  buffers_.emplace(Buffers{gpu::Buffer(*context_, model_count * sizeof(ModelBlob), gpu::BufferRole::kInput),
+                           gpu::Buffer(*context_, blobs * sizeof(ObservedBlob), gpu::BufferRole::kInput),
+                           gpu::Buffer(*context_, particles * sizeof(float), gpu::BufferRole::kReadback)});
   pipeline_.bind(PARTICLE_KL_BINDING_MODEL, buffers_->model);
   pipeline_.bind(PARTICLE_KL_BINDING_OBSERVED, buffers_->observed);
   pipeline_.bind(PARTICLE_KL_BINDING_OUT, buffers_->divergence);

@@ -15,7 +15,7 @@ class ParticleKlVulkan final : public ParticleKl {
  public:
   // Creates the pipeline and runs it once, so the driver's shader compilation (lavapipe
   // compiles at the first dispatch) happens at start-up, not in the first frame.
-  explicit ParticleKlVulkan(const gpu::Context& context);
+  explicit ParticleKlVulkan(std::shared_ptr<const gpu::Context> context);
 
   void resize(uint32_t particles, uint32_t blobs) override;
   std::span<ModelBlob> modelBlobs() override;
@@ -31,7 +31,7 @@ class ParticleKlVulkan final : public ParticleKl {
     gpu::Buffer divergence;
   };
 
-  const gpu::Context& context_;
+  std::shared_ptr<const gpu::Context> context_;  // outlives the members below
   gpu::ComputePipeline pipeline_;
   gpu::CommandBatch batch_;
   std::optional<Buffers> buffers_;

@@ -22,13 +22,12 @@ std::vector<double> fillPerturbedBatch(ParticleKl& pass, Rng& rng, double spread
   for (uint32_t b = 0; b < blobs; ++b) pass.observedBlobs()[b] = packObservedBlob(observed[b]);
 
   std::vector<double> noise(particles);
-  const auto model = pass.modelBlobs();
   for (uint32_t p = 0; p < particles; ++p) {
     noise[p] = particles > 1 ? spread * p / (particles - 1) : 0.0;
     for (uint32_t b = 0; b < blobs; ++b) {
       Blob blob = observed[b];
       blob.shape.mean += Eigen::Vector3d(rng.normal(), rng.normal(), rng.normal()) * noise[p];
-      model[std::size_t{p} * blobs + b] = packModelBlob(blob);
+      pass.modelBlob(p, b) = packModelBlob(blob);
     }
   }
   return noise;

@@ -10,15 +10,19 @@ struct Lower3 {
   vec3 low;
 };
 
-// Cholesky factor of the SPD matrix with diagonal `d` and upper part `u` = (a01, a02, a12).
-Lower3 cholesky(vec3 d, vec3 u) {
-  const float l00 = sqrt(d.x);
-  const float l10 = u.x / l00;
-  const float l20 = u.y / l00;
-  const float l11 = sqrt(d.y - l10 * l10);
-  const float l21 = (u.z - l20 * l10) / l11;
-  const float l22 = sqrt(d.z - l20 * l20 - l21 * l21);
-  return Lower3(vec3(l00, l11, l22), vec3(l10, l20, l21));
+// Cholesky factor L of the SPD matrix with diagonal `d` and upper part `u` = (a01, a02, a12),
+// and ln|A| = ln of the product of the pivots (the squared diagonal of L).
+Lower3 cholesky(vec3 d, vec3 u, out float log_det) {
+  const float p0 = d.x;
+  const float r0 = inversesqrt(p0);
+  const float l10 = u.x * r0;
+  const float l20 = u.y * r0;
+  const float p1 = d.y - l10 * l10;
+  const float r1 = inversesqrt(p1);
+  const float l21 = (u.z - l20 * l10) * r1;
+  const float p2 = d.z - l20 * l20 - l21 * l21;
+  log_det = log(p0 * p1 * p2);
+  return Lower3(vec3(p0 * r0, p1 * r1, sqrt(p2)), vec3(l10, l20, l21));
 }
 
 // ‖A·B‖²_F for lower-triangular A, B.
@@ -37,9 +41,9 @@ vec3 lowerTimes(Lower3 a, vec3 v) {
 }
 
 float klGaussian(ModelBlob f, ObservedBlob g) {
-  const Lower3 l_f = cholesky(f.cov_diag.xyz, f.cov_off.xyz);
+  float log_det_f;
+  const Lower3 l_f = cholesky(f.cov_diag.xyz, f.cov_off.xyz, log_det_f);
   const Lower3 u_g = Lower3(g.whitening_diag.xyz, g.whitening_off.xyz);
-  const float log_det_f = 2.0 * log(l_f.diag.x * l_f.diag.y * l_f.diag.z);
   const vec3 whitened_diff = lowerTimes(u_g, g.mean_log_weight.xyz - f.mean_weight.xyz);
   const float trace = productSquaredNorm(u_g, l_f);
   const float mahalanobis = dot(whitened_diff, whitened_diff);

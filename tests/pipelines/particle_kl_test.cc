@@ -56,7 +56,7 @@ void load(ParticleKl& pass, const RandomProblem& problem) {
   pass.resize(particles, blobs);
   for (uint32_t b = 0; b < blobs; ++b) pass.observedBlobs()[b] = packObservedBlob(problem.observed[b]);
   for (uint32_t p = 0; p < particles; ++p) {
-    for (uint32_t b = 0; b < blobs; ++b) pass.modelBlobs()[p * blobs + b] = packModelBlob(problem.particles[p][b]);
+    for (uint32_t b = 0; b < blobs; ++b) pass.modelBlob(p, b) = packModelBlob(problem.particles[p][b]);
   }
 }
 
@@ -89,11 +89,11 @@ TEST_P(ParticleKlParity, VulkanMatchesTheCpuReference) {
   ParticleKlCpu reference;
   load(reference, problem);
   const auto expected = reference.run();
-  ParticleKlVulkan vulkan(context());
+  ParticleKlVulkan vulkan(sharedContext());
   load(vulkan, problem);
   const auto actual = vulkan.run();
   // float32 in the shader against double. Measured over 40 seeds × 2000 particles × 30 blobs
-  // of these inputs: worst relative error 1.9e-6, worst absolute error 4.8e-6 where the
+  // of these inputs: worst relative error 2.5e-6, worst absolute error 5.7e-6 where the
   // divergence is below 10 (the ln-determinant, trace and −3 cancel there). About 10× margin.
   EXPECT_TRUE((matchesReference<float, float>(expected, actual, kShaderTolerance(blobs))));
 }
@@ -111,7 +111,7 @@ using ParticleKlVulkanTest = testing::VulkanTest;
 TEST_F(ParticleKlVulkanTest, ResizingKeepsResultsRight) {
   PIROUETTE_FRESH_SEED(seed);
   Rng rng(seed);
-  ParticleKlVulkan vulkan(context());
+  ParticleKlVulkan vulkan(sharedContext());
   ParticleKlCpu reference;
   for (const auto& [particles, blobs] : {std::pair{100u, 20u}, std::pair{3000u, 5u}, std::pair{10u, 40u}}) {
     const RandomProblem problem = randomProblem(rng, particles, blobs);
@@ -124,7 +124,7 @@ TEST_F(ParticleKlVulkanTest, ResizingKeepsResultsRight) {
 }
 
 TEST_F(ParticleKlVulkanTest, RecordsADeviceTimestampForTheStage) {
-  ParticleKlVulkan vulkan(context());
+  ParticleKlVulkan vulkan(sharedContext());
   Rng rng(1);
   vulkan.resize(256, 10);
   fillPerturbedBatch(vulkan, rng);
@@ -133,6 +133,15 @@ TEST_F(ParticleKlVulkanTest, RecordsADeviceTimestampForTheStage) {
   ASSERT_EQ(timings.size(), 1u);
   EXPECT_EQ(timings[0].name, "particle_kl");
   EXPECT_GT(timings[0].ms, 0.0);
+}
+
+TEST(ParticleKlFactory, APassKeepsItsDeviceAliveAfterTheBackendIsGone) {
+  // The backend is a temporary here; the pass must not be left with a dangling device.
+  auto pass = createParticleKl(gpu::Backend::open(gpu::BackendKind::kVulkan));
+  Rng rng(7);
+  pass->resize(100, 4);
+  fillPerturbedBatch(*pass, rng);
+  EXPECT_NEAR(pass->run()[0], 0.0, 1e-5);
 }
 
 TEST(ParticleKlBatch, DivergenceIsZeroUnperturbedAndGrowsWithThePerturbation) {

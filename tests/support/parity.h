@@ -53,7 +53,7 @@ class VulkanTest : public ::testing::Test {
     gpu::ContextOptions options;
     options.validation = true;
     try {
-      context_ = std::make_unique<gpu::Context>(options);
+      context_ = std::make_shared<gpu::Context>(options);
     } catch (const gpu::Unavailable& e) {
       FAIL() << "no Vulkan device for a Vulkan test (" << e.what()
              << "); `make test` installs Mesa lavapipe, which needs no GPU";
@@ -65,9 +65,10 @@ class VulkanTest : public ::testing::Test {
     for (const auto& message : messages) ADD_FAILURE() << "Vulkan validation error: " << message;
   }
   gpu::Context& context() { return *context_; }
+  std::shared_ptr<gpu::Context> sharedContext() { return context_; }
 
  private:
-  std::unique_ptr<gpu::Context> context_;
+  std::shared_ptr<gpu::Context> context_;
 };
 
 }  // namespace pirouette::testing
