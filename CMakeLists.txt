@@ -14,6 +14,7 @@ option(PIROUETTE_BUILD_BENCH "Build the Google Benchmark micro benchmarks" ON)
 
 list(APPEND CMAKE_MODULE_PATH "${CMAKE_CURRENT_SOURCE_DIR}/cmake")
 include(PirouetteShaders)
+include(PirouetteAssets)
 
 find_package(Threads REQUIRED)
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
@@ -26,15 +27,26 @@ find_package(Vulkan REQUIRED COMPONENTS glslangValidator)
 add_compile_options(-Wall -Wextra -Wpedantic)
 
 # --- pirouette_core: everything that is not Vulkan ------------------------------------------
+pirouette_embed_assets(pirouette_assets
+  BASE_DIR "${CMAKE_CURRENT_SOURCE_DIR}/assets"
+  FILES body/default.body skeletons/cmu-daz.skeleton skeletons/cmu-motionbuilder.skeleton)
+
 add_library(pirouette_core STATIC
   host/core/error.cc
   host/core/gaussian.cc
   host/core/log.cc
   host/core/parallel.cc
+  host/core/progress.cc
+  host/core/text_lines.cc
+  host/body/body_model.cc
+  host/body/bvh.cc
+  host/body/kinematics.cc
+  host/body/retarget.cc
+  host/body/skeleton_map.cc
 )
 target_include_directories(pirouette_core PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}/host"
                                                  "${CMAKE_CURRENT_SOURCE_DIR}")
-target_link_libraries(pirouette_core PUBLIC Eigen3::Eigen fmt::fmt spdlog::spdlog Threads::Threads)
+target_link_libraries(pirouette_core PUBLIC Eigen3::Eigen fmt::fmt spdlog::spdlog Threads::Threads PRIVATE pirouette_assets)
 target_compile_definitions(pirouette_core PUBLIC PIROUETTE_VERSION="${PROJECT_VERSION}")
 
 # --- pirouette_compute: the Vulkan layer, the compute passes and their CPU references -------
@@ -64,6 +76,7 @@ target_compile_definitions(pirouette_compute PRIVATE VULKAN_HPP_ENABLE_DYNAMIC_L
 add_executable(pirouette
   host/app/main.cc
   host/app/cmd_bench.cc
+  host/app/cmd_bvh.cc
   host/app/cmd_demo.cc
   host/app/cmd_devices.cc
 )

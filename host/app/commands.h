@@ -22,5 +22,6 @@ gpu::Backend openBackend(const GlobalOptions& options);
 void addDevicesCommand(CLI::App& app, const GlobalOptions& options);
 void addDemoCommand(CLI::App& app, const GlobalOptions& options);
 void addBenchCommand(CLI::App& app, const GlobalOptions& options);
+void addBvhCommand(CLI::App& app, const GlobalOptions& options);
 
 }  // namespace pirouette::app

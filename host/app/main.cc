@@ -43,6 +43,7 @@ int run(int argc, char** argv) {
   addDevicesCommand(app, options);
   addDemoCommand(app, options);
   addBenchCommand(app, options);
+  addBvhCommand(app, options);
 
   try {
     app.parse(argc, argv);

@@ -1,0 +1,288 @@
+#include "body/retarget.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <Eigen/Cholesky>
+#include <fmt/format.h>
+
+#include "body/kinematics.h"
+#include "core/error.h"
+
+namespace pirouette::body {
+namespace {
+
+// BVH files we write are Y up: file = kFileFromWorld · world.
+const Eigen::Matrix3d kWorldFromFile = (Eigen::Matrix3d() << 1, 0, 0, 0, 0, -1, 0, 1, 0).finished();
+constexpr double kCentimetresPerMetre = 100.0;
+
+struct MappedPoint {
+  int joint = 0;
+  bool end_site = false;
+};
+
+std::vector<Eigen::Vector3d> mappedPositions(const BvhMotion& motion, const std::vector<Eigen::Isometry3d>& global,
+                                             const std::vector<MappedPoint>& mapped, const Eigen::Matrix3d& axes,
+                                             double units) {
+  std::vector<Eigen::Vector3d> out;
+  out.reserve(mapped.size());
+  for (const MappedPoint& m : mapped) {
+    const Eigen::Vector3d p = m.end_site ? Eigen::Vector3d(global[m.joint] * *motion.joints[m.joint].end_site)
+                                         : Eigen::Vector3d(global[m.joint].translation());
+    out.push_back(units * (axes * p));
+  }
+  return out;
+}
+
+std::vector<MappedPoint> resolve(const BvhMotion& motion, const SkeletonMap& map) {
+  std::vector<MappedPoint> mapped;
+  for (const PointMapping& p : map.points) {
+    const int joint = motion.findJoint(p.bvh_joint);
+    if (joint < 0) throw Error(fmt::format("skeleton '{}': the file has no joint '{}'", map.name, p.bvh_joint));
+    if (p.end_site && !motion.joints[joint].end_site) {
+      throw Error(fmt::format("skeleton '{}': joint '{}' has no End Site", map.name, p.bvh_joint));
+    }
+    mapped.push_back({joint, p.end_site});
+  }
+  return mapped;
+}
+
+int mapIndex(const SkeletonMap& map, const std::string& point) {
+  for (std::size_t i = 0; i < map.points.size(); ++i) {
+    if (map.points[i].model_point == point) return static_cast<int>(i);
+  }
+  return -1;
+}
+
+// Bounded Levenberg–Marquardt on Σ |p_i(q) − t_i|².
+class IkSolver {
+ public:
+  IkSolver(const BodyModel& model, std::vector<ModelPoint> points)
+      : model_(model), points_(std::move(points)), lower_(model.lowerBounds()), upper_(model.upperBounds()) {}
+
+  Eigen::VectorXd solve(Eigen::VectorXd q, const std::vector<Eigen::Vector3d>& targets, int max_iterations) const {
+    q = q.cwiseMax(lower_).cwiseMin(upper_);
+    Eigen::VectorXd r = residual(q, targets);
+    double cost = r.squaredNorm();
+    double lambda = 1e-3;
+    for (int it = 0; it < max_iterations; ++it) {
+      const Eigen::MatrixXd j = pointJacobian(model_, q, points_);
+      const Eigen::MatrixXd h = j.transpose() * j;
+      const Eigen::VectorXd g = j.transpose() * r;
+      bool improved = false;
+      for (int attempt = 0; attempt < 12 && !improved; ++attempt) {
+        Eigen::MatrixXd a = h;
+        a.diagonal() += lambda * (h.diagonal().array() + 1e-6).matrix();
+        const Eigen::VectorXd step = -a.ldlt().solve(g);
+        const Eigen::VectorXd candidate = (q + step).cwiseMax(lower_).cwiseMin(upper_);
+        const Eigen::VectorXd r_new = residual(candidate, targets);
+        const double cost_new = r_new.squaredNorm();
+        if (cost_new < cost) {
+          const double gain = cost - cost_new;
+          q = candidate;
+          r = r_new;
+          cost = cost_new;
+          lambda = std::max(lambda / 3.0, 1e-9);
+          improved = true;
+          if (gain < 1e-12 + 1e-9 * cost) return q;  // converged
+        } else {
+          lambda *= 4.0;
+        }
+      }
+      if (!improved) break;
+    }
+    return q;
+  }
+
+  Eigen::VectorXd residual(const Eigen::VectorXd& q, const std::vector<Eigen::Vector3d>& targets) const {
+    const auto frames = forwardKinematics(model_, q);
+    Eigen::VectorXd r(3 * points_.size());
+    for (std::size_t i = 0; i < points_.size(); ++i) r.segment<3>(3 * i) = pointPosition(frames, points_[i]) - targets[i];
+    return r;
+  }
+
+ private:
+  const BodyModel& model_;
+  std::vector<ModelPoint> points_;
+  Eigen::VectorXd lower_, upper_;
+};
+
+// A first guess for a frame with no predecessor: the root at the pelvis target, facing the
+// way the hips say (the model's left is +X at yaw 0), every joint at rest.
+Eigen::VectorXd initialPose(const BodyModel& model, const SkeletonMap& map, const std::vector<Eigen::Vector3d>& targets) {
+  Eigen::VectorXd q = model.restPose();
+  q.head<3>() = targets[mapIndex(map, "pelvis")];
+  const int left = mapIndex(map, "l_thigh"), right = mapIndex(map, "r_thigh");
+  if (left >= 0 && right >= 0) {
+    const Eigen::Vector3d across = targets[left] - targets[right];
+    q[3] = std::atan2(across.y(), across.x());
+  }
+  return q;
+}
+
+// Linear interpolation of the mapped points at fractional source frame u.
+std::vector<Eigen::Vector3d> targetsAt(const BvhMotion& motion, const std::vector<MappedPoint>& mapped,
+                                       const Eigen::Matrix3d& axes, double units, double u) {
+  const int f0 = std::clamp(static_cast<int>(std::floor(u)), 0, motion.frameCount() - 1);
+  const int f1 = std::min(f0 + 1, motion.frameCount() - 1);
+  const double w = std::clamp(u - f0, 0.0, 1.0);
+  auto a = mappedPositions(motion, bvhGlobalTransforms(motion, f0), mapped, axes, units);
+  if (w == 0.0 || f1 == f0) return a;
+  const auto b = mappedPositions(motion, bvhGlobalTransforms(motion, f1), mapped, axes, units);
+  for (std::size_t i = 0; i < a.size(); ++i) a[i] = (1 - w) * a[i] + w * b[i];
+  return a;
+}
+
+// Z-X-Y Euler angles (degrees) of R = Rz(a)·Rx(b)·Ry(c), b in [−90°, 90°].
+Eigen::Vector3d eulerZxy(const Eigen::Matrix3d& r) {
+  const double b = std::asin(std::clamp(r(2, 1), -1.0, 1.0));
+  const double a = std::atan2(-r(0, 1), r(1, 1));
+  const double c = std::atan2(-r(2, 0), r(2, 2));
+  return Eigen::Vector3d(a, b, c) * 180.0 / M_PI;
+}
+
+// The rest skeleton as the take uses it: channels that never change (CMU's collars, buttocks
+// and fingers hold constant non-zero rotations) keep their value, every other channel is 0.
+std::vector<double> restChannels(const BvhMotion& motion) {
+  std::vector<double> rest(motion.channel_count, 0.0);
+  if (motion.frameCount() == 0) return rest;
+  const auto first = motion.frame(0);
+  for (int c = 0; c < motion.channel_count; ++c) {
+    bool constant = true;
+    for (int f = 1; f < motion.frameCount() && constant; ++f) constant = motion.frame(f)[c] == first[c];
+    if (constant) rest[c] = first[c];
+  }
+  return rest;
+}
+
+}  // namespace
+
+BodyModel subjectModel(const BvhMotion& motion, const BodyModel& model, const SkeletonMap& map, double units) {
+  const auto mapped = resolve(motion, map);
+  const auto rest = mappedPositions(motion, bvhGlobalTransforms(motion, restChannels(motion)), mapped, map.axes, units);
+  BodyModel subject = model;
+  const auto& segments = model.segments();
+  auto restOf = [&](const std::string& point) -> const Eigen::Vector3d& {
+    const int i = mapIndex(map, point);
+    if (i < 0) throw Error(fmt::format("skeleton '{}' maps no point to '{}'", map.name, point));
+    return rest[i];
+  };
+  for (std::size_t s = 0; s < segments.size(); ++s) {
+    const Segment& segment = segments[s];
+    const Eigen::Vector3d joint = restOf(segment.name);
+    const Eigen::Vector3d offset = segment.parent < 0 ? segment.joint_offset : joint - restOf(segments[segment.parent].name);
+    // The bone runs to the segment's mapped end, else to its first child's joint.
+    Eigen::Vector3d bone = segment.bone;
+    if (mapIndex(map, segment.name + ".end") >= 0) {
+      bone = restOf(segment.name + ".end") - joint;
+    } else {
+      for (std::size_t c = s + 1; c < segments.size(); ++c) {
+        if (segments[c].parent == static_cast<int>(s)) {
+          bone = restOf(segments[c].name) - joint;
+          break;
+        }
+      }
+    }
+    subject.setSegmentGeometry(static_cast<int>(s), offset, bone);
+  }
+  return subject;
+}
+
+Retargeted retarget(const BvhMotion& motion, const BodyModel& model, const RetargetOptions& options) {
+  if (motion.frameCount() == 0) throw Error("the take has no frames");
+  const SkeletonMap& map = options.map ? *options.map : SkeletonMap::detectFor(motion);
+  const double units = options.units.value_or(detectUnits(motion, map));
+  Retargeted out{.subject = subjectModel(motion, model, map, units), .convention = map.name, .units = units};
+  const double source_fps = 1.0 / motion.frame_time;
+  out.fps = options.fps.value_or(source_fps);
+  if (!(out.fps > 0)) throw Error("output fps must be > 0");
+  for (const PointMapping& p : map.points) {
+    out.points.push_back(out.subject.point(p.model_point));
+    out.point_names.push_back(p.model_point);
+  }
+
+  const auto mapped = resolve(motion, map);
+  const IkSolver solver(out.subject, out.points);
+  const int start = std::clamp(options.start_frame, 0, motion.frameCount() - 1);
+  const double last = motion.frameCount() - 1 - start;  // in source frames
+  const int frames = static_cast<int>(std::floor(last / source_fps * out.fps + 1e-9)) + 1;
+  Eigen::VectorXd pose;
+  for (int k = 0; k < frames; ++k) {
+    const double u = start + k * source_fps / out.fps;
+    auto targets = targetsAt(motion, mapped, map.axes, out.units, u);
+    const Eigen::VectorXd cold = initialPose(out.subject, map, targets);
+    pose = k == 0 ? solver.solve(cold, targets, 300) : solver.solve(pose, targets, 60);
+    Eigen::VectorXd r = solver.residual(pose, targets);
+    // A warm start can get stuck in a local minimum behind a joint bound; a fit worse than
+    // 2 cm RMS per point gets a second try from a cold start, and the better one is kept.
+    if (k > 0 && r.squaredNorm() > 4e-4 * out.points.size()) {
+      const Eigen::VectorXd retry = solver.solve(cold, targets, 300);
+      const Eigen::VectorXd r_retry = solver.residual(retry, targets);
+      if (r_retry.squaredNorm() < r.squaredNorm()) {
+        const double previous_yaw = pose[3];
+        pose = retry;
+        pose[3] += 2 * M_PI * std::round((previous_yaw - pose[3]) / (2 * M_PI));  // keep yaw unwrapped
+        r = r_retry;
+      }
+    }
+    std::vector<double> residual(out.points.size());
+    for (std::size_t i = 0; i < residual.size(); ++i) residual[i] = r.segment<3>(3 * i).norm();
+    out.poses.push_back(pose);
+    out.truth.push_back(std::move(targets));
+    out.residuals.push_back(std::move(residual));
+    if (options.progress) options.progress(k + 1, frames);
+  }
+  return out;
+}
+
+BvhMotion modelToBvh(const BodyModel& model, const std::vector<Eigen::VectorXd>& poses, double fps) {
+  using C = BvhChannel;
+  const Eigen::Matrix3d file_from_world = kWorldFromFile.transpose();
+  BvhMotion bvh;
+  bvh.frame_time = 1.0 / fps;
+  const auto& segments = model.segments();
+  // Depth-first order, as BVH requires.
+  std::vector<int> order;
+  std::vector<int> stack = {0};
+  while (!stack.empty()) {
+    const int s = stack.back();
+    stack.pop_back();
+    order.push_back(s);
+    for (int c = static_cast<int>(segments.size()) - 1; c > 0; --c) {
+      if (segments[c].parent == s) stack.push_back(c);
+    }
+  }
+  std::vector<int> joint_of(segments.size());
+  for (const int s : order) {
+    BvhJoint joint;
+    joint.name = segments[s].name;
+    joint.parent = segments[s].parent < 0 ? -1 : joint_of[segments[s].parent];
+    joint.offset = kCentimetresPerMetre * (file_from_world * segments[s].joint_offset);
+    joint.channels = segments[s].parent < 0
+                         ? std::vector<C>{C::kXposition, C::kYposition, C::kZposition, C::kZrotation, C::kXrotation, C::kYrotation}
+                         : std::vector<C>{C::kZrotation, C::kXrotation, C::kYrotation};
+    joint.first_channel = bvh.channel_count;
+    bvh.channel_count += static_cast<int>(joint.channels.size());
+    const bool leaf = std::none_of(segments.begin(), segments.end(), [&](const Segment& other) { return other.parent == s; });
+    if (leaf) joint.end_site = kCentimetresPerMetre * (file_from_world * segments[s].bone);
+    joint_of[s] = static_cast<int>(bvh.joints.size());
+    bvh.joints.push_back(std::move(joint));
+  }
+  bvh.values.reserve(poses.size() * bvh.channel_count);
+  for (const Eigen::VectorXd& pose : poses) {
+    const auto frames = forwardKinematics(model, pose);
+    for (const int s : order) {
+      const Eigen::Matrix3d parent = segments[s].parent < 0 ? Eigen::Matrix3d::Identity() : frames[segments[s].parent].rotation;
+      const Eigen::Matrix3d local = file_from_world * (parent.transpose() * frames[s].rotation) * kWorldFromFile;
+      if (segments[s].parent < 0) {
+        const Eigen::Vector3d position = kCentimetresPerMetre * (file_from_world * pose.head<3>());
+        bvh.values.insert(bvh.values.end(), position.data(), position.data() + 3);
+      }
+      const Eigen::Vector3d euler = eulerZxy(local);
+      bvh.values.insert(bvh.values.end(), euler.data(), euler.data() + 3);
+    }
+  }
+  return bvh;
+}
+
+}  // namespace pirouette::body

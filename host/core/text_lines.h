@@ -1,0 +1,36 @@
+#pragma once
+// Line-oriented text files (models, skeleton maps): whitespace-separated fields, '#' starts a
+// comment, blank lines ignored, and every error names the file and line.
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace pirouette {
+
+struct TextLine {
+  int number = 0;  // 1-based
+  std::vector<std::string_view> fields;
+};
+
+class TextLines {
+ public:
+  TextLines(std::string_view text, std::string source_name);
+
+  const std::vector<TextLine>& lines() const { return lines_; }
+  const std::string& source() const { return source_; }
+
+  // The first line must be "<magic> <version>" with a version this reader knows.
+  void expectHeader(std::string_view magic, int version) const;
+
+  // Field parsers that throw "file:line: what" errors.
+  [[noreturn]] void fail(const TextLine& line, const std::string& what) const;
+  void expectFieldCount(const TextLine& line, std::size_t count) const;
+  double number(const TextLine& line, std::size_t field) const;
+
+ private:
+  std::string text_;
+  std::string source_;
+  std::vector<TextLine> lines_;
+};
+
+}  // namespace pirouette
