@@ -29,7 +29,8 @@ add_compile_options(-Wall -Wextra -Wpedantic)
 # --- pirouette_core: everything that is not Vulkan ------------------------------------------
 pirouette_embed_assets(pirouette_assets
   BASE_DIR "${CMAKE_CURRENT_SOURCE_DIR}/assets"
-  FILES body/default.body skeletons/cmu-daz.skeleton skeletons/cmu-motionbuilder.skeleton)
+  FILES body/default.body skeletons/cmu-daz.skeleton skeletons/cmu-motionbuilder.skeleton
+        skeletons/pirouette.skeleton)
 
 add_library(pirouette_core STATIC
   host/core/error.cc

@@ -2,6 +2,9 @@ find_package(GTest REQUIRED)
 include(GoogleTest)
 
 add_executable(pirouette_tests
+  body/bvh_test.cc
+  body/kinematics_test.cc
+  body/retarget_test.cc
   core/gaussian_test.cc
   gpu/context_test.cc
   pipelines/particle_kl_test.cc
@@ -11,6 +14,7 @@ target_include_directories(pirouette_tests PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}"
 target_link_libraries(pirouette_tests PRIVATE pirouette_compute GTest::gtest_main nlohmann_json::nlohmann_json)
 target_compile_definitions(pirouette_tests PRIVATE
   PIROUETTE_BINARY="$<TARGET_FILE:pirouette>"
+  PIROUETTE_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
   VULKAN_HPP_ENABLE_DYNAMIC_LOADER_TOOL=0)
 add_dependencies(pirouette_tests pirouette)
 

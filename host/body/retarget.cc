@@ -54,7 +54,7 @@ int mapIndex(const SkeletonMap& map, const std::string& point) {
   return -1;
 }
 
-// Bounded Levenberg–Marquardt on Σ |p_i(q) − t_i|².
+// Bounded Levenberg–Marquardt on Σ |p_i(q) − t_i|², projected onto the joint bounds.
 class IkSolver {
  public:
   IkSolver(const BodyModel& model, std::vector<ModelPoint> points)
@@ -210,19 +210,26 @@ Retargeted retarget(const BvhMotion& motion, const BodyModel& model, const Retar
   for (int k = 0; k < frames; ++k) {
     const double u = start + k * source_fps / out.fps;
     auto targets = targetsAt(motion, mapped, map.axes, out.units, u);
-    const Eigen::VectorXd cold = initialPose(out.subject, map, targets);
-    pose = k == 0 ? solver.solve(cold, targets, 300) : solver.solve(pose, targets, 60);
-    Eigen::VectorXd r = solver.residual(pose, targets);
-    // A warm start can get stuck in a local minimum behind a joint bound; a fit worse than
-    // 2 cm RMS per point gets a second try from a cold start, and the better one is kept.
-    if (k > 0 && r.squaredNorm() > 4e-4 * out.points.size()) {
-      const Eigen::VectorXd retry = solver.solve(cold, targets, 300);
-      const Eigen::VectorXd r_retry = solver.residual(retry, targets);
-      if (r_retry.squaredNorm() < r.squaredNorm()) {
-        const double previous_yaw = pose[3];
-        pose = retry;
-        pose[3] += 2 * M_PI * std::round((previous_yaw - pose[3]) / (2 * M_PI));  // keep yaw unwrapped
-        r = r_retry;
+    Eigen::VectorXd cold = initialPose(out.subject, map, targets);
+    Eigen::VectorXd r;
+    if (k == 0) {
+      pose = solver.solve(cold, targets, 300);
+      r = solver.residual(pose, targets);
+    } else {
+      const double previous_yaw = pose[3];
+      pose = solver.solve(pose, targets, 60);
+      r = solver.residual(pose, targets);
+      // A warm start can get stuck in a local minimum behind a joint bound; a fit worse than
+      // 2 cm RMS per point gets a second try from a cold start (yaw unwrapped next to the
+      // previous frame's), and the better fit is kept.
+      if (r.squaredNorm() > 4e-4 * out.points.size()) {
+        cold[3] += 2 * M_PI * std::round((previous_yaw - cold[3]) / (2 * M_PI));
+        const Eigen::VectorXd retry = solver.solve(cold, targets, 300);
+        const Eigen::VectorXd r_retry = solver.residual(retry, targets);
+        if (r_retry.squaredNorm() < r.squaredNorm()) {
+          pose = retry;
+          r = r_retry;
+        }
       }
     }
     std::vector<double> residual(out.points.size());

@@ -80,7 +80,8 @@ SkeletonMap SkeletonMap::load(const std::filesystem::path& path) {
 const std::vector<SkeletonMap>& SkeletonMap::builtins() {
   static const std::vector<SkeletonMap> maps = [] {
     std::vector<SkeletonMap> all;
-    for (const char* file : {"skeletons/cmu-daz.skeleton", "skeletons/cmu-motionbuilder.skeleton"}) {
+    for (const char* file :
+         {"skeletons/cmu-daz.skeleton", "skeletons/cmu-motionbuilder.skeleton", "skeletons/pirouette.skeleton"}) {
       all.push_back(parse(embeddedAsset(file), std::string("assets/") + file));
     }
     return all;

@@ -1,4 +1,6 @@
 // The command line as a user meets it: the built binary run as a subprocess.
+#include <fstream>
+
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
@@ -85,6 +87,53 @@ TEST(Cli, BenchWithoutADeviceReportsVulkanUnavailable) {
   const auto report = nlohmann::json::parse(result.out);
   EXPECT_TRUE(report["vulkan"].contains("unavailable"));
   EXPECT_GT(report["cpu"]["particles_per_s"].get<double>(), 0.0);
+}
+
+}  // namespace
+}  // namespace pirouette
+
+namespace pirouette {
+namespace {
+
+using testing::runCli;
+
+const std::string kTestData = std::string(PIROUETTE_SOURCE_DIR) + "/tests/data/bvh/";
+
+TEST(CliBvh, InfoDescribesTheFile) {
+  const auto result = runCli("bvh info " + kTestData + "cmu_motionbuilder_by_hand.bvh");
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  EXPECT_NE(result.out.find("convention   cmu-motionbuilder"), std::string::npos) << result.out;
+  EXPECT_NE(result.out.find("frames       3"), std::string::npos) << result.out;
+}
+
+TEST(CliBvh, RetargetWritesTheModelsMotionAndASummary) {
+  const auto dir = std::filesystem::temp_directory_path() / ("pirouette_retarget_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  const auto out = dir / "out.bvh";
+  const auto result = runCli("bvh retarget " + kTestData + "cmu_motionbuilder_by_hand.bvh -o " + out.string() + " --csv " +
+                             (dir / "joints.csv").string() + " --residuals " + (dir / "residuals.csv").string());
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  EXPECT_NE(result.out.find("residual_mm mean=0.00 p95=0.00 max=0.00"), std::string::npos) << result.out;
+  // The output is itself a readable BVH of the model's skeleton.
+  const auto again = runCli("bvh info " + out.string());
+  EXPECT_EQ(again.exit_code, 0) << again.err;
+  EXPECT_NE(again.out.find("convention   pirouette"), std::string::npos) << again.out;
+  EXPECT_NE(testing::readWhole(dir / "joints.csv").find("frame,joint,x,y,z\n0,pelvis,"), std::string::npos);
+  std::filesystem::remove_all(dir);
+}
+
+TEST(CliBvh, MalformedInputFailsWithFileLineAndWritesNothing) {
+  const auto dir = std::filesystem::temp_directory_path() / ("pirouette_bad_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  const auto bad = dir / "bad.bvh";
+  std::ofstream(bad) << "HIERARCHY\nROOT hip\n{\nOFFSET 0 0 zero\n";
+  const auto out = dir / "out.bvh";
+  const auto result = runCli("bvh retarget " + bad.string() + " -o " + out.string());
+  EXPECT_EQ(result.exit_code, 1);
+  EXPECT_NE(result.err.find(bad.string() + ":4: expected an OFFSET coordinate, found 'zero'"), std::string::npos)
+      << result.err;
+  EXPECT_FALSE(std::filesystem::exists(out));
+  std::filesystem::remove_all(dir);
 }
 
 }  // namespace

@@ -1,0 +1,139 @@
+#include "body/kinematics.h"
+
+#include <set>
+
+#include <gtest/gtest.h>
+
+#include "body/body_model.h"
+#include "core/error.h"
+#include "core/random.h"
+#include "support/test_seed.h"
+
+namespace pirouette::body {
+namespace {
+
+Eigen::VectorXd randomPose(const BodyModel& model, Rng& rng) {
+  Eigen::VectorXd pose = model.restPose();
+  pose.head<3>() = Eigen::Vector3d(rng.uniform(-2, 2), rng.uniform(-2, 2), rng.uniform(0.5, 1.2));
+  pose[3] = rng.uniform(-M_PI, M_PI);
+  pose[4] = rng.uniform(-0.5, 0.5);
+  pose[5] = rng.uniform(-0.5, 0.5);
+  for (std::size_t d = 0; d < model.dofs().size(); ++d) {
+    pose[kRootDofs + d] = rng.uniform(model.dofs()[d].min, model.dofs()[d].max);
+  }
+  return pose;
+}
+
+std::vector<ModelPoint> allPoints(const BodyModel& model) {
+  std::vector<ModelPoint> points;
+  for (std::size_t s = 0; s < model.segments().size(); ++s) {
+    points.push_back({static_cast<int>(s), false});
+    points.push_back({static_cast<int>(s), true});
+  }
+  return points;
+}
+
+TEST(BodyModel, BuiltinIsThePapersModel) {
+  const BodyModel& model = BodyModel::builtin();
+  EXPECT_EQ(model.segments().size(), 14u);
+  EXPECT_EQ(model.poseSize(), 25);
+  for (const Segment& segment : model.segments()) EXPECT_LE(segment.dofs.size(), 2u) << segment.name;
+  std::set<std::string> names;
+  for (int i = 0; i < model.poseSize(); ++i) names.insert(model.poseName(i));
+  EXPECT_EQ(names.size(), 25u);
+  EXPECT_EQ(model.poseIndex("root.yaw"), 3);
+  EXPECT_EQ(model.poseIndex("l_shin.flex"), model.poseIndex("l_shin.twist") + 1);
+  EXPECT_FALSE(model.blobs().empty());
+}
+
+TEST(BodyModel, MalformedFilesGiveFileLineErrors) {
+  const std::string header = "pirouette-body 1\nsegment pelvis - 0 0 0 0 0 0.1\nsegment leg pelvis 0 0 0 0 0 -0.4\n";
+  const std::vector<std::pair<std::string, std::string>> cases = {
+      {"pirouette-body 2\n", "m.body:1: pirouette-body version 2"},
+      {"something else\n", "m.body:1: not a pirouette-body file"},
+      {header + "dof leg a x 0 10\ndof leg b y 0 10\ndof leg c z 0 10\n", "m.body:6: joint 'leg' already has 2 DOFs"},
+      {header + "segment arm chest 0 0 0 0 0 0\n", "m.body:4: parent 'chest' is not defined above"},
+      {header + "dof leg a w 0 10\n", "m.body:4: axis must be x, y or z"},
+      {header + "dof leg a x 10 0\n", "m.body:4: the lower bound is above the upper bound"},
+      {header + "dof leg a x zero 10\n", "m.body:4: expected a number, found 'zero'"},
+      {header + "dof pelvis a x 0 10\n", "m.body:4: the root's 6 DOFs are fixed"},
+      {header + "blob leg 0.5 0.1 0 0.1\n", "m.body:4: blob sizes must be > 0"},
+      {header + "segment leg pelvis 0 0 0\n", "m.body:4: 'segment' takes 8 fields, found 5"},
+  };
+  for (const auto& [text, expected] : cases) {
+    try {
+      BodyModel::parse(text, "m.body");
+      ADD_FAILURE() << "no error for: " << expected;
+    } catch (const Error& e) {
+      EXPECT_EQ(std::string(e.what()).rfind(expected, 0), 0u) << e.what();
+    }
+  }
+}
+
+TEST(Kinematics, RestPoseChainsTheOffsets) {
+  const BodyModel& model = BodyModel::builtin();
+  const auto frames = forwardKinematics(model, Eigen::VectorXd::Zero(model.poseSize()));
+  for (std::size_t s = 1; s < model.segments().size(); ++s) {
+    const Segment& segment = model.segments()[s];
+    EXPECT_TRUE(frames[s].joint.isApprox(frames[segment.parent].joint + segment.joint_offset)) << segment.name;
+    EXPECT_TRUE(frames[s].end.isApprox(frames[s].joint + segment.bone)) << segment.name;
+  }
+}
+
+TEST(Kinematics, RootYawTurnsTheBodyAboutZ) {
+  const BodyModel& model = BodyModel::builtin();
+  Eigen::VectorXd pose = Eigen::VectorXd::Zero(model.poseSize());
+  pose[3] = M_PI / 2;
+  const auto frames = forwardKinematics(model, pose);
+  const int left_arm = model.findSegment("l_upper_arm");
+  const Eigen::Vector3d rest_offset = model.segments()[left_arm].joint_offset + model.segments()[2].joint_offset +
+                                      model.segments()[1].joint_offset;
+  // A quarter turn left maps +X to +Y.
+  EXPECT_TRUE(frames[left_arm].joint.isApprox(Eigen::Vector3d(-rest_offset.y(), rest_offset.x(), rest_offset.z()), 1e-12));
+}
+
+TEST(Kinematics, BonesKeepTheirLengths) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const BodyModel& model = BodyModel::builtin();
+  for (int trial = 0; trial < 50; ++trial) {
+    const auto frames = forwardKinematics(model, randomPose(model, rng));
+    for (std::size_t s = 1; s < model.segments().size(); ++s) {
+      const Segment& segment = model.segments()[s];
+      EXPECT_NEAR((frames[s].joint - frames[segment.parent].joint).norm(), segment.joint_offset.norm(), 1e-12);
+      EXPECT_NEAR((frames[s].end - frames[s].joint).norm(), segment.bone.norm(), 1e-12);
+      EXPECT_TRUE((frames[s].rotation * frames[s].rotation.transpose()).isIdentity(1e-12));
+    }
+  }
+}
+
+TEST(Kinematics, AnalyticJacobianMatchesCentralDifferences) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const BodyModel& model = BodyModel::builtin();
+  const auto points = allPoints(model);
+  for (int trial = 0; trial < 20; ++trial) {
+    const Eigen::VectorXd pose = randomPose(model, rng);
+    const Eigen::MatrixXd analytic = pointJacobian(model, pose, points);
+    Eigen::MatrixXd numeric(analytic.rows(), analytic.cols());
+    const double h = 1e-6;
+    for (int k = 0; k < model.poseSize(); ++k) {
+      Eigen::VectorXd plus = pose, minus = pose;
+      plus[k] += h;
+      minus[k] -= h;
+      const auto fp = forwardKinematics(model, plus), fm = forwardKinematics(model, minus);
+      for (std::size_t i = 0; i < points.size(); ++i) {
+        numeric.block<3, 1>(3 * i, k) = (pointPosition(fp, points[i]) - pointPosition(fm, points[i])) / (2 * h);
+      }
+    }
+    // Central differences are accurate to O(h²)·|p'''| + rounding/h ≈ 1e-9 here.
+    EXPECT_LT((analytic - numeric).cwiseAbs().maxCoeff(), 1e-7) << "trial " << trial;
+  }
+}
+
+TEST(Kinematics, RejectsAPoseOfTheWrongSize) {
+  EXPECT_THROW(forwardKinematics(BodyModel::builtin(), Eigen::VectorXd::Zero(24)), Error);
+}
+
+}  // namespace
+}  // namespace pirouette::body
