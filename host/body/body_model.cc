@@ -1,9 +1,7 @@
 #include "body/body_model.h"
 
 #include <cmath>
-#include <fstream>
 #include <numbers>
-#include <sstream>
 
 #include <fmt/format.h>
 
@@ -90,11 +88,7 @@ BodyModel BodyModel::parse(std::string_view text, const std::string& source_name
 }
 
 BodyModel BodyModel::load(const std::filesystem::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error(fmt::format("{}: cannot open", path.string()));
-  std::stringstream text;
-  text << in.rdbuf();
-  return parse(text.str(), path.string());
+  return parse(readTextFile(path), path.string());
 }
 
 const BodyModel& BodyModel::builtin() {

@@ -6,11 +6,11 @@
 #include <cmath>
 #include <fstream>
 #include <numbers>
-#include <sstream>
 
 #include <fmt/format.h>
 
 #include "core/error.h"
+#include "core/text_lines.h"
 
 namespace pirouette::body {
 namespace {
@@ -281,11 +281,7 @@ BvhMotion parseBvh(std::string_view text, const std::string& source_name, const 
 }
 
 BvhMotion readBvh(const std::filesystem::path& path, const BvhReadOptions& options) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error(fmt::format("{}: cannot open", path.string()));
-  std::stringstream text;
-  text << in.rdbuf();
-  return parseBvh(text.str(), path.string(), options);
+  return parseBvh(readTextFile(path), path.string(), options);
 }
 
 namespace {

@@ -1,9 +1,7 @@
 #include "body/skeleton_map.h"
 
 #include <cmath>
-#include <fstream>
 #include <limits>
-#include <sstream>
 
 #include <fmt/format.h>
 
@@ -70,11 +68,7 @@ SkeletonMap SkeletonMap::parse(std::string_view text, const std::string& source_
 }
 
 SkeletonMap SkeletonMap::load(const std::filesystem::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error(fmt::format("{}: cannot open", path.string()));
-  std::stringstream text;
-  text << in.rdbuf();
-  return parse(text.str(), path.string());
+  return parse(readTextFile(path), path.string());
 }
 
 const std::vector<SkeletonMap>& SkeletonMap::builtins() {

@@ -2,12 +2,22 @@
 
 #include <charconv>
 #include <cmath>
+#include <fstream>
+#include <sstream>
 
 #include <fmt/format.h>
 
 #include "core/error.h"
 
 namespace pirouette {
+
+std::string readTextFile(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw Error(fmt::format("{}: cannot open", path.string()));
+  std::stringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
 
 TextLines::TextLines(std::string_view text, std::string source_name) : text_(text), source_(std::move(source_name)) {
   std::string_view rest = text_;

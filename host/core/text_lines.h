@@ -1,11 +1,15 @@
 #pragma once
 // Line-oriented text files (models, skeleton maps): whitespace-separated fields, '#' starts a
 // comment, blank lines ignored, and every error names the file and line.
+#include <filesystem>
 #include <string>
 #include <string_view>
 #include <vector>
 
 namespace pirouette {
+
+// The whole file as bytes; throws Error "path: cannot open" when it cannot be read.
+std::string readTextFile(const std::filesystem::path& path);
 
 struct TextLine {
   int number = 0;  // 1-based

@@ -1,25 +1,18 @@
 #include "body/bvh.h"
 
-#include <fstream>
 #include <functional>
 #include <random>
-#include <sstream>
 
 #include <gtest/gtest.h>
 
 #include "core/error.h"
+#include "core/text_lines.h"
 #include "support/shared_data.h"
 #include "support/test_seed.h"
 
 namespace pirouette::body {
 namespace {
 
-std::string readText(const std::filesystem::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream text;
-  text << in.rdbuf();
-  return text.str();
-}
 
 const std::filesystem::path kMixed = testing::testDataDir() / "bvh" / "crlf_mixed_orders.bvh";
 
@@ -91,7 +84,7 @@ std::string replaceFirst(std::string text, const std::string& from, const std::s
 }
 
 TEST(Bvh, MalformedFilesGiveFileLineErrors) {
-  const std::string good = readText(kMixed);
+  const std::string good = readTextFile(kMixed);
   const std::vector<Malformed> cases = {
       {"truncated", [](std::string t) { return t.substr(0, t.size() / 2); }, "test.bvh:"},
       {"truncated motion", [](std::string t) { return t.substr(0, t.rfind("-1 0.5")); }, "file ends after 2 of 3 frames"},
@@ -123,7 +116,7 @@ TEST(Bvh, MalformedFilesGiveFileLineErrors) {
 }
 
 TEST(Bvh, ErrorsNameTheLineOfTheProblem) {
-  const std::string good = readText(kMixed);
+  const std::string good = readTextFile(kMixed);
   try {
     parseBvh(replaceFirst(good, "1 2 3 90", "1 two 3 90"), "test.bvh");
     FAIL() << "no error";
@@ -147,7 +140,7 @@ TEST(BvhFuzz, MutatedCorpusNeverCrashes) {
   std::mt19937_64 rng(seed);
   std::vector<std::string> corpus;
   for (const auto& entry : std::filesystem::directory_iterator(testing::testDataDir() / "bvh")) {
-    corpus.push_back(readText(entry.path()));
+    corpus.push_back(readTextFile(entry.path()));
   }
   ASSERT_FALSE(corpus.empty());
   const std::vector<std::string> tokens = {"{", "}", "JOINT", "End", "Site", "ROOT", "CHANNELS", "OFFSET", "MOTION",

@@ -118,7 +118,7 @@ TEST(CliBvh, RetargetWritesTheModelsMotionAndASummary) {
   const auto again = runCli("bvh info " + out.string());
   EXPECT_EQ(again.exit_code, 0) << again.err;
   EXPECT_NE(again.out.find("convention   pirouette"), std::string::npos) << again.out;
-  EXPECT_NE(testing::readWhole(dir / "joints.csv").find("frame,joint,x,y,z\n0,pelvis,"), std::string::npos);
+  EXPECT_NE(readTextFile(dir / "joints.csv").find("frame,joint,x,y,z\n0,pelvis,"), std::string::npos);
   std::filesystem::remove_all(dir);
 }
 

@@ -4,10 +4,10 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
-#include <fstream>
-#include <sstream>
 #include <string>
 #include <sys/wait.h>
+
+#include "core/text_lines.h"
 
 namespace pirouette::testing {
 
@@ -17,12 +17,6 @@ struct CliResult {
   std::string err;
 };
 
-inline std::string readWhole(const std::filesystem::path& path) {
-  std::ifstream in(path);
-  std::stringstream text;
-  text << in.rdbuf();
-  return text.str();
-}
 
 // `env` is a prefix such as "VK_ICD_FILENAMES=/nonexistent"; `args` are shell words.
 inline CliResult runCli(const std::string& args, const std::string& env = "") {
@@ -35,8 +29,8 @@ inline CliResult runCli(const std::string& args, const std::string& env = "") {
   const int status = std::system(command.c_str());
   CliResult result;
   result.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  result.out = readWhole(dir / "out");
-  result.err = readWhole(dir / "err");
+  result.out = readTextFile(dir / "out");
+  result.err = readTextFile(dir / "err");
   std::filesystem::remove_all(dir);
   return result;
 }
