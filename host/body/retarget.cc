@@ -8,6 +8,7 @@
 
 #include "body/kinematics.h"
 #include "core/error.h"
+#include "core/random.h"
 
 namespace pirouette::body {
 namespace {
@@ -120,6 +121,56 @@ Eigen::VectorXd initialPose(const BodyModel& model, const SkeletonMap& map, cons
   return q;
 }
 
+// A fit with no usable previous frame (the first, or after a warm start got stuck). First the
+// root and spine are fitted to the torso's points alone (the limbs cannot pull the body round
+// into a wrong turn there), then everything, then again from joint angles drawn at random
+// within their bounds (seeded: deterministic); the best fit is kept.
+class ColdFitter {
+ public:
+  ColdFitter(const BodyModel& model, const SkeletonMap& map, const std::vector<ModelPoint>& points)
+      : model_(model), map_(map), full_(model, points), torso_(model, torsoPoints(map, model, torso_index_)) {}
+
+  Eigen::VectorXd fit(const std::vector<Eigen::Vector3d>& targets, int restarts, std::uint64_t seed) const {
+    std::vector<Eigen::Vector3d> torso_targets;
+    for (const int i : torso_index_) torso_targets.push_back(targets[i]);
+    const Eigen::VectorXd torso = torso_.solve(initialPose(model_, map_, targets), torso_targets, 100);
+    Eigen::VectorXd best = full_.solve(torso, targets, 300);
+    double best_cost = full_.residual(best, targets).squaredNorm();
+    Rng rng(seed);
+    for (int attempt = 0; attempt < restarts; ++attempt) {
+      Eigen::VectorXd start = torso;
+      for (std::size_t d = 0; d < model_.dofs().size(); ++d) {
+        start[kRootDofs + d] = rng.uniform(model_.dofs()[d].min, model_.dofs()[d].max);
+      }
+      const Eigen::VectorXd candidate = full_.solve(start, targets, 300);
+      const double cost = full_.residual(candidate, targets).squaredNorm();
+      if (cost < best_cost) {
+        best = candidate;
+        best_cost = cost;
+      }
+    }
+    return best;
+  }
+
+ private:
+  static std::vector<ModelPoint> torsoPoints(const SkeletonMap& map, const BodyModel& model, std::vector<int>& index) {
+    std::vector<ModelPoint> points;
+    for (const char* name : {"pelvis", "abdomen", "chest", "head", "l_thigh", "r_thigh", "l_upper_arm", "r_upper_arm"}) {
+      const int i = mapIndex(map, name);
+      if (i < 0) continue;
+      index.push_back(i);
+      points.push_back(model.point(name));
+    }
+    return points;
+  }
+
+  const BodyModel& model_;
+  const SkeletonMap& map_;
+  std::vector<int> torso_index_;  // before torso_: filled while torso_ is built
+  IkSolver full_;
+  IkSolver torso_;
+};
+
 // Linear interpolation of the mapped points at fractional source frame u.
 std::vector<Eigen::Vector3d> targetsAt(const BvhMotion& motion, const std::vector<MappedPoint>& mapped,
                                        const Eigen::Matrix3d& axes, double units, double u) {
@@ -188,6 +239,18 @@ BodyModel subjectModel(const BvhMotion& motion, const BodyModel& model, const Sk
   return subject;
 }
 
+namespace {
+
+constexpr int kFirstFrameRestarts = 12;
+constexpr int kRetryRestarts = 4;
+constexpr double kRetryMargin = 0.005;  // m RMS
+constexpr double kPoorFit = 0.02;       // m RMS
+
+// RMS distance per point of a stacked 3-D residual.
+double rms(const Eigen::VectorXd& residual) { return std::sqrt(3.0 * residual.squaredNorm() / residual.size()); }
+
+}  // namespace
+
 Retargeted retarget(const BvhMotion& motion, const BodyModel& model, const RetargetOptions& options) {
   if (motion.frameCount() == 0) throw Error("the take has no frames");
   const SkeletonMap& map = options.map ? *options.map : SkeletonMap::detectFor(motion);
@@ -203,28 +266,29 @@ Retargeted retarget(const BvhMotion& motion, const BodyModel& model, const Retar
 
   const auto mapped = resolve(motion, map);
   const IkSolver solver(out.subject, out.points);
+  const ColdFitter cold_fitter(out.subject, map, out.points);
   const int start = std::clamp(options.start_frame, 0, motion.frameCount() - 1);
   const double last = motion.frameCount() - 1 - start;  // in source frames
   const int frames = static_cast<int>(std::floor(last / source_fps * out.fps + 1e-9)) + 1;
-  Eigen::VectorXd pose;
+  Eigen::VectorXd pose, r_previous;
   for (int k = 0; k < frames; ++k) {
     const double u = start + k * source_fps / out.fps;
     auto targets = targetsAt(motion, mapped, map.axes, out.units, u);
-    Eigen::VectorXd cold = initialPose(out.subject, map, targets);
     Eigen::VectorXd r;
     if (k == 0) {
-      pose = solver.solve(cold, targets, 300);
+      pose = cold_fitter.fit(targets, kFirstFrameRestarts, k);
       r = solver.residual(pose, targets);
     } else {
       const double previous_yaw = pose[3];
+      const double previous_rms = rms(r_previous);
       pose = solver.solve(pose, targets, 60);
       r = solver.residual(pose, targets);
-      // A warm start can get stuck in a local minimum behind a joint bound; a fit worse than
-      // 2 cm RMS per point gets a second try from a cold start (yaw unwrapped next to the
-      // previous frame's), and the better fit is kept.
-      if (r.squaredNorm() > 4e-4 * out.points.size()) {
-        cold[3] += 2 * M_PI * std::round((previous_yaw - cold[3]) / (2 * M_PI));
-        const Eigen::VectorXd retry = solver.solve(cold, targets, 300);
+      // A warm start can get stuck in a local minimum behind a joint bound, seen as a fit that
+      // suddenly gets worse or is simply poor: such a frame gets a cold fit too (yaw unwrapped
+      // next to the previous frame's), and the better one is kept.
+      if (rms(r) > 2 * previous_rms + kRetryMargin || rms(r) > kPoorFit) {
+        Eigen::VectorXd retry = cold_fitter.fit(targets, kRetryRestarts, k);
+        retry[3] += 2 * M_PI * std::round((previous_yaw - retry[3]) / (2 * M_PI));
         const Eigen::VectorXd r_retry = solver.residual(retry, targets);
         if (r_retry.squaredNorm() < r.squaredNorm()) {
           pose = retry;
@@ -232,6 +296,7 @@ Retargeted retarget(const BvhMotion& motion, const BodyModel& model, const Retar
         }
       }
     }
+    r_previous = r;
     std::vector<double> residual(out.points.size());
     for (std::size_t i = 0; i < residual.size(); ++i) residual[i] = r.segment<3>(3 * i).norm();
     out.poses.push_back(pose);

@@ -16,7 +16,8 @@
 namespace pirouette::body {
 namespace {
 
-// A smooth random motion: in-bounds keyframes every 10 frames, linearly blended.
+// A smooth random motion: keyframes in the middle 60 % of every range, 15 frames (0.5 s)
+// apart, blended with smoothstep so velocities have no corners.
 std::vector<Eigen::VectorXd> randomMotion(const BodyModel& model, Rng& rng, int frames) {
   auto keyframe = [&] {
     Eigen::VectorXd pose = model.restPose();
@@ -27,7 +28,7 @@ std::vector<Eigen::VectorXd> randomMotion(const BodyModel& model, Rng& rng, int 
     for (std::size_t d = 0; d < model.dofs().size(); ++d) {
       // Keep clear of the bounds so the fit is not pinned against them.
       const Dof& dof = model.dofs()[d];
-      const double margin = 0.1 * (dof.max - dof.min);
+      const double margin = 0.2 * (dof.max - dof.min);
       pose[kRootDofs + d] = rng.uniform(dof.min + margin, dof.max - margin);
     }
     return pose;
@@ -35,11 +36,12 @@ std::vector<Eigen::VectorXd> randomMotion(const BodyModel& model, Rng& rng, int 
   std::vector<Eigen::VectorXd> motion;
   Eigen::VectorXd from = keyframe(), to = keyframe();
   for (int f = 0; f < frames; ++f) {
-    if (f % 10 == 0 && f > 0) {
+    if (f % 15 == 0 && f > 0) {
       from = to;
       to = keyframe();
     }
-    const double w = (f % 10) / 10.0;
+    const double t = (f % 15) / 15.0;
+    const double w = t * t * (3 - 2 * t);
     motion.push_back((1 - w) * from + w * to);
   }
   return motion;
