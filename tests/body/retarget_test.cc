@@ -127,6 +127,7 @@ TEST(SkeletonMap, ParsesUnitsAndRejectsBadOnes) {
 struct Take {
   std::string split, name;
 };
+void PrintTo(const Take& take, std::ostream* out) { *out << take.split << "/" << take.name; }
 
 double recordedFps(const std::filesystem::path& manifest, const std::string& name) {
   std::ifstream in(manifest);
