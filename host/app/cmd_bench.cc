@@ -107,7 +107,7 @@ void runBenchKl(const GlobalOptions& global, const BenchKlOptions& bench) {
   fmt::print("  cpu     {:>10.3f} ms  {:>8.2f} M particles/s  ({} threads, {} runs)\n", cpu_result.median_ms,
              bench.particles / cpu_result.median_ms * 1e-3, cpuThreadCount(), cpu_result.repeats);
   if (vulkan_result) {
-    fmt::print("  vulkan  {:>10.3f} ms  {:>8.2f} M particles/s  ({} ms on the device, {}, {} runs)\n",
+    fmt::print("  vulkan  {:>10.3f} ms  {:>8.2f} M particles/s  ({:.3f} ms on the device, {}, {} runs)\n",
                vulkan_result->median_ms, bench.particles / vulkan_result->median_ms * 1e-3,
                vulkan_result->device_median_ms, report["vulkan"]["device"].get<std::string>(), vulkan_result->repeats);
     fmt::print("  ratio   vulkan/cpu throughput = {:.2f}\n", report["vulkan_over_cpu"].get<double>());

@@ -125,10 +125,6 @@ ModelPoint BodyModel::point(std::string_view name) const {
   return {segment, at_end};
 }
 
-std::string BodyModel::pointName(const ModelPoint& point) const {
-  return segments_.at(point.segment).name + (point.at_end ? ".end" : "");
-}
-
 Eigen::VectorXd BodyModel::lowerBounds() const {
   Eigen::VectorXd lower = Eigen::VectorXd::Constant(poseSize(), -INFINITY);
   for (std::size_t d = 0; d < dofs_.size(); ++d) lower[kRootDofs + d] = dofs_[d].min;

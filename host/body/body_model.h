@@ -65,7 +65,6 @@ class BodyModel {
   int findSegment(std::string_view name) const;  // -1 when absent
   // "pelvis" (joint) or "l_forearm.end" (bone end); throws Error for unknown names.
   ModelPoint point(std::string_view name) const;
-  std::string pointName(const ModelPoint& point) const;
 
   // Lower and upper bound of every pose entry (root: unbounded).
   Eigen::VectorXd lowerBounds() const;

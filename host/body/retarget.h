@@ -29,12 +29,12 @@ struct Retargeted {
   std::string convention;
   double units = 1.0;                   // metres per file unit used
   double fps = 30.0;
-  std::vector<ModelPoint> points;       // the fitted points, in skeleton-map order
-  std::vector<std::string> point_names;
-  std::vector<Eigen::VectorXd> poses;   // one per output frame
+  std::vector<ModelPoint> points{};     // the fitted points, in skeleton-map order
+  std::vector<std::string> point_names{};
+  std::vector<Eigen::VectorXd> poses{};  // one per output frame
   // Ground truth for scoring a tracker: the BVH joints for each point (world, m, Z up).
-  std::vector<std::vector<Eigen::Vector3d>> truth;
-  std::vector<std::vector<double>> residuals;  // per frame, per point: |model − truth| (m)
+  std::vector<std::vector<Eigen::Vector3d>> truth{};
+  std::vector<std::vector<double>> residuals{};  // per frame, per point: |model − truth| (m)
 };
 
 Retargeted retarget(const BvhMotion& motion, const BodyModel& model, const RetargetOptions& options = {});

@@ -69,12 +69,6 @@ void CommandBatch::dispatch(const ComputePipeline& pipeline, std::span<const std
   if (groups_x > 0 && groups_y > 0 && groups_z > 0) commands_.dispatch(groups_x, groups_y, groups_z);
 }
 
-void CommandBatch::computeBarrier() {
-  const vk::MemoryBarrier barrier(vk::AccessFlagBits::eShaderWrite, vk::AccessFlagBits::eShaderRead);
-  commands_.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader, vk::PipelineStageFlagBits::eComputeShader, {},
-                            barrier, nullptr, nullptr);
-}
-
 void CommandBatch::submitAndWait() {
   if (stage_open_) endStage();
   const vk::MemoryBarrier to_host(vk::AccessFlagBits::eShaderWrite, vk::AccessFlagBits::eHostRead);

@@ -23,8 +23,6 @@ class CommandBatch {
   void endStage();
   void dispatch(const ComputePipeline& pipeline, std::span<const std::byte> push_constants, uint32_t groups_x,
                 uint32_t groups_y = 1, uint32_t groups_z = 1);
-  // Makes shader writes of earlier dispatches visible to later ones.
-  void computeBarrier();
   // Ends recording, submits, waits; shader writes are then visible to the host.
   void submitAndWait();
 
