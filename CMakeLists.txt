@@ -39,6 +39,7 @@ add_library(pirouette_core STATIC
   host/core/parallel.cc
   host/core/progress.cc
   host/core/text_lines.cc
+  host/core/tree.cc
   host/body/body_model.cc
   host/body/bvh.cc
   host/body/kinematics.cc

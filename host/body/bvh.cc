@@ -11,6 +11,7 @@
 
 #include "core/error.h"
 #include "core/text_lines.h"
+#include "core/tree.h"
 
 namespace pirouette::body {
 namespace {
@@ -316,14 +317,9 @@ std::string formatBvh(const BvhMotion& motion) {
   }
   // Channel values are written in joint order, so the joints must be in depth-first order
   // for the file's channel blocks to line up: check it.
-  std::vector<int> order;
-  std::vector<int> stack = {0};
-  while (!stack.empty()) {
-    const int j = stack.back();
-    stack.pop_back();
-    order.push_back(j);
-    for (auto c = children[j].rbegin(); c != children[j].rend(); ++c) stack.push_back(*c);
-  }
+  std::vector<int> parents;
+  for (const BvhJoint& joint : motion.joints) parents.push_back(joint.parent);
+  const std::vector<int> order = depthFirstOrder(parents);
   for (std::size_t i = 0; i < order.size(); ++i) {
     if (order[i] != static_cast<int>(i)) throw Error("formatBvh: joints are not in depth-first order");
   }

@@ -9,6 +9,7 @@
 #include "body/kinematics.h"
 #include "core/error.h"
 #include "core/random.h"
+#include "core/tree.h"
 
 namespace pirouette::body {
 namespace {
@@ -314,16 +315,9 @@ BvhMotion modelToBvh(const BodyModel& model, const std::vector<Eigen::VectorXd>&
   bvh.frame_time = 1.0 / fps;
   const auto& segments = model.segments();
   // Depth-first order, as BVH requires.
-  std::vector<int> order;
-  std::vector<int> stack = {0};
-  while (!stack.empty()) {
-    const int s = stack.back();
-    stack.pop_back();
-    order.push_back(s);
-    for (int c = static_cast<int>(segments.size()) - 1; c > 0; --c) {
-      if (segments[c].parent == s) stack.push_back(c);
-    }
-  }
+  std::vector<int> parents;
+  for (const Segment& segment : segments) parents.push_back(segment.parent);
+  const std::vector<int> order = depthFirstOrder(parents);
   std::vector<int> joint_of(segments.size());
   for (const int s : order) {
     BvhJoint joint;
