@@ -45,6 +45,8 @@ add_library(pirouette_core STATIC
   host/body/kinematics.cc
   host/body/retarget.cc
   host/body/skeleton_map.cc
+  host/motion/features.cc
+  host/motion/mixture.cc
 )
 target_include_directories(pirouette_core PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}/host"
                                                  "${CMAKE_CURRENT_SOURCE_DIR}")

@@ -7,6 +7,7 @@ add_executable(pirouette_tests
   body/retarget_test.cc
   core/gaussian_test.cc
   gpu/context_test.cc
+  motion/mixture_test.cc
   pipelines/particle_kl_test.cc
   cli/cli_test.cc
 )
