@@ -47,6 +47,7 @@ add_library(pirouette_core STATIC
   host/body/skeleton_map.cc
   host/motion/features.cc
   host/motion/mixture.cc
+  host/motion/vlmm.cc
 )
 target_include_directories(pirouette_core PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}/host"
                                                  "${CMAKE_CURRENT_SOURCE_DIR}")
