@@ -47,6 +47,7 @@ add_library(pirouette_core STATIC
   host/body/skeleton_map.cc
   host/motion/features.cc
   host/motion/mixture.cc
+  host/motion/motion_model.cc
   host/motion/vlmm.cc
 )
 target_include_directories(pirouette_core PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}/host"
@@ -82,6 +83,7 @@ add_executable(pirouette
   host/app/main.cc
   host/app/cmd_bench.cc
   host/app/cmd_bvh.cc
+  host/app/cmd_learn.cc
   host/app/cmd_demo.cc
   host/app/cmd_devices.cc
 )

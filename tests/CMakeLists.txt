@@ -8,6 +8,7 @@ add_executable(pirouette_tests
   core/gaussian_test.cc
   gpu/context_test.cc
   motion/mixture_test.cc
+  motion/motion_model_test.cc
   motion/vlmm_test.cc
   pipelines/particle_kl_test.cc
   cli/cli_test.cc

@@ -23,5 +23,6 @@ void addDevicesCommand(CLI::App& app, const GlobalOptions& options);
 void addDemoCommand(CLI::App& app, const GlobalOptions& options);
 void addBenchCommand(CLI::App& app, const GlobalOptions& options);
 void addBvhCommand(CLI::App& app, const GlobalOptions& options);
+void addLearnCommand(CLI::App& app, const GlobalOptions& options);
 
 }  // namespace pirouette::app

@@ -44,6 +44,7 @@ int run(int argc, char** argv) {
   addDemoCommand(app, options);
   addBenchCommand(app, options);
   addBvhCommand(app, options);
+  addLearnCommand(app, options);
 
   try {
     app.parse(argc, argv);

@@ -108,6 +108,7 @@ class FigueiredoJain {
   // One pass of component-wise EM (CEM²): each component in turn gets its E-step, its weight
   // from the MML update max(0, n_m − N/2) / Σ_j max(0, n_j − N/2), and its M-step.
   void sweepComponents() {
+    updateMixtureDensity();  // exact once per sweep; incremental in between
     for (std::size_t m = 0; m < components_.size(); ++m) {
       if (components_[m].weight <= 0) continue;
       const Eigen::ArrayXd w = (std::log(components_[m].weight) + log_u_.col(m).array() - log_s_.array()).exp();
@@ -120,12 +121,35 @@ class FigueiredoJain {
         annihilate(static_cast<int>(m));
         continue;
       }
+      const double old_weight = components_[m].weight;
+      const Eigen::VectorXd old_log_u = log_u_.col(m);
+      double others_old = 0.0;  // Σ_{j≠m} α_j before the update
       for (std::size_t j = 0; j < components_.size(); ++j) {
+        if (j != m && components_[j].weight > 0) others_old += components_[j].weight;
         if (components_[j].weight > 0) components_[j].weight = std::max(0.0, counts_[j] - params_ / 2.0) / total;
       }
       maximise(static_cast<int>(m), w);
-      updateMixtureDensity();
+      replaceInMixtureDensity(static_cast<int>(m), old_weight, old_log_u, others_old);
     }
+  }
+
+  // Only component m and the common scale of the others changed: S' = (S − α_m u_m)·s + α'_m u'_m,
+  // with s = (1 − α'_m)/(Σ_{j≠m} α_j) — O(n) instead of O(n·k).
+  void replaceInMixtureDensity(int m, double old_weight, const Eigen::VectorXd& old_log_u, double others_old) {
+    const double new_weight = components_[m].weight;
+    const double log_scale = others_old > 0 ? std::log((1.0 - new_weight) / others_old) : kNegInf;
+    const double log_old = std::log(old_weight), log_new = std::log(new_weight);
+    parallelFor(n_, [&](std::size_t begin, std::size_t end) {
+      for (std::size_t i = begin; i < end; ++i) {
+        const double removed = log_old + old_log_u[i] - log_s_[i];  // log of m's old share, ≤ 0
+        const double share = std::exp(std::min(removed, 0.0));
+        // log(S − α_m u_m) = log S + log(1 − share); when m held (nearly) all of S the rest is ~0.
+        const double rest = share < 1.0 ? log_s_[i] + std::log1p(-share) + log_scale : kNegInf;
+        const double added = log_new + log_u_(i, m);
+        const double top = std::max(rest, added);
+        log_s_[i] = top + std::log(std::exp(rest - top) + std::exp(added - top));
+      }
+    });
   }
 
   void maximise(int m, const Eigen::ArrayXd& w) {

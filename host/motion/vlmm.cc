@@ -4,6 +4,7 @@
 #include <cmath>
 #include <deque>
 #include <map>
+#include <numeric>
 #include <set>
 
 #include <fmt/format.h>
@@ -125,7 +126,7 @@ Vlmm Vlmm::learn(const std::vector<std::vector<int>>& sequences, int alphabet, c
   while (!candidates.empty()) {
     const Context s = candidates.front();
     candidates.pop_front();
-    if (significant(counts.raw(s), counts.conditional(suffixOf(s)), threshold, options.ratio)) {
+    if (!options.prune || significant(counts.raw(s), counts.conditional(suffixOf(s)), threshold, options.ratio)) {
       insertWithSuffixes(tree, s);
     }
     if (static_cast<int>(s.size()) < options.max_memory) {
@@ -160,8 +161,19 @@ Vlmm Vlmm::learn(const std::vector<std::vector<int>>& sequences, int alphabet, c
   std::stable_sort(ordered.begin(), ordered.end(), [](const Context& a, const Context& b) { return a.size() < b.size(); });
   std::map<Context, int> index;
   for (std::size_t q = 0; q < ordered.size(); ++q) index[ordered[q]] = static_cast<int>(q);
+  // Shrunk next-symbol distributions of the PST's own nodes, parents before children.
+  std::map<Context, std::vector<double>> shrunk;
   for (const Context& s : ordered) {
-    const std::vector<double> p = counts.conditional(longestSuffixIn(tree, s, options.max_memory));
+    if (!tree.contains(s)) continue;
+    const std::vector<double> n = counts.raw(s);
+    const double total = std::accumulate(n.begin(), n.end(), 0.0);
+    const std::vector<double> parent = s.empty() ? std::vector<double>(alphabet, 1.0 / alphabet) : shrunk.at(suffixOf(s));
+    std::vector<double> p(alphabet);
+    for (int a = 0; a < alphabet; ++a) p[a] = (n[a] + options.backoff * parent[a]) / (total + options.backoff);
+    shrunk[s] = std::move(p);
+  }
+  for (const Context& s : ordered) {
+    const std::vector<double>& p = shrunk.at(longestSuffixIn(tree, s, options.max_memory));
     std::vector<double> gamma(alphabet);
     for (int a = 0; a < alphabet; ++a) gamma[a] = (1.0 - options.smoothing) * p[a] + gamma_min;
     std::vector<int> tau(alphabet);

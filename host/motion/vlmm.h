@@ -8,7 +8,10 @@
 // and, for some symbol σ, P(σ|s) ≥ (1+α)·γ_min and P(σ|s) differs from P(σ|suffix(s)) by a
 // factor ≥ r, and — our addition, so that sampling noise in rare contexts does not grow the
 // tree — its next-symbol counts pass a G-test against the parent's distribution at 0.1 %.
-// Next-symbol distributions are smoothed: γ(s,σ) = (1 − |Σ|γ_min)·P(σ|s) + γ_min.
+// Next-symbol distributions are smoothed twice: the counts of a context are shrunk towards its
+// parent's distribution (a Dirichlet prior of `backoff` pseudo-counts centred on the parent:
+// P̃(σ|s) = (n(s,σ) + β·P̃(σ|suffix s)) / (n(s) + β), so rarely seen long contexts lean on
+// shorter ones), then γ(s,σ) = (1 − |Σ|γ_min)·P̃(σ|s) + γ_min.
 //
 // The automaton: the PST's node set, closed so that every node's prefix (the node without its
 // newest symbol) is a node too. Then "the longest suffix of the history that is a node" can be
@@ -29,6 +32,8 @@ struct VlmmOptions {
   double smoothing = 0.01;                 // |Σ|·γ_min: the probability mass spread evenly
   double alpha = 0.0;                      // (1+α)·γ_min: a prediction that matters
   double ratio = 1.05;                     // r
+  bool prune = true;  // false: keep every context seen with P ≥ P_min (a full N-th order chain)
+  double backoff = 2.0;  // β
 };
 
 class Vlmm {
@@ -57,8 +62,9 @@ class Vlmm {
   // Traverses the automaton for `length` symbols.
   std::vector<int> sample(int length, Rng& rng) const;
 
+ Vlmm() = default;  // an empty automaton, to be assigned
+
  private:
-  Vlmm() = default;
   void check() const;
 
   int alphabet_ = 0;

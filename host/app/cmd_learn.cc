@@ -1,0 +1,203 @@
+// `pirouette learn`: the behaviour model (clusters + VLMM) from motion-capture takes, and
+// `pirouette learn --eval MODEL HELDOUT…`: held-out log-loss of the VLMM against a
+// first-order Markov chain on the same clusters.
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <map>
+#include <memory>
+#include <optional>
+#include <sstream>
+
+#include <fmt/format.h>
+
+#include "app/commands.h"
+#include "body/body_model.h"
+#include "body/bvh.h"
+#include "body/retarget.h"
+#include "core/error.h"
+#include "core/progress.h"
+#include "core/text_lines.h"
+#include "core/timer.h"
+#include "motion/features.h"
+#include "motion/motion_model.h"
+
+namespace pirouette::app {
+namespace {
+
+// The shared manifest.csv: per take its real frame rate and first usable frame.
+struct TakeInfo {
+  std::optional<double> fps;
+  std::optional<int> first_frame;
+};
+
+std::map<std::string, TakeInfo> readFpsTable(const std::string& path) {
+  std::map<std::string, TakeInfo> table;
+  if (path.empty()) return table;
+  std::stringstream text(readTextFile(path));
+  std::string line;
+  std::getline(text, line);
+  std::vector<std::string> header;
+  for (std::stringstream row(line); std::getline(row, line, ',');) header.push_back(line);
+  auto column = [&](const std::string& name) {
+    const auto at = std::find(header.begin(), header.end(), name);
+    if (at == header.end()) throw Error(fmt::format("{}:1: no '{}' column", path, name));
+    return static_cast<std::size_t>(at - header.begin());
+  };
+  const std::size_t file = column("file"), fps = column("recorded_fps"), first = column("first_usable_frame");
+  int number = 1;
+  while (std::getline(text, line)) {
+    ++number;
+    std::vector<std::string> fields;
+    for (std::stringstream row(line); std::getline(row, line, ',');) fields.push_back(line);
+    if (fields.size() <= std::max({file, fps, first})) throw fileError(path, number, "too few columns");
+    try {
+      table[std::filesystem::path(fields[file]).stem().string()] = {std::stod(fields[fps]), std::stoi(fields[first])};
+    } catch (const std::exception&) {
+      throw fileError(path, number, "recorded_fps and first_usable_frame must be numbers");
+    }
+  }
+  return table;
+}
+
+struct LearnCli {
+  std::vector<std::string> files;
+  std::string output;
+  std::string eval_model;
+  double fps = 30.0;
+  int max_memory = 5;
+  int start = 10;
+  int clusters = 64;
+  std::string covariance = "pca:12";
+  std::string fps_table;
+};
+
+// Retargets one take at the tracking rate and returns its feature rows.
+Eigen::MatrixXd takeFeatures(const std::string& file, const LearnCli& cli, const std::map<std::string, TakeInfo>& table) {
+  const auto info = table.find(std::filesystem::path(file).stem().string());
+  body::BvhReadOptions read;
+  if (info != table.end() && info->second.fps) read.frame_time = 1.0 / *info->second.fps;
+  const body::BvhMotion motion = body::readBvh(file, read);
+  body::RetargetOptions options;
+  options.fps = cli.fps;
+  options.start_frame = info != table.end() && info->second.first_frame ? *info->second.first_frame : cli.start;
+  const body::Retargeted take = body::retarget(motion, body::BodyModel::builtin(), options);
+  return motion::featuresFromPoses(take.subject, take.poses);
+}
+
+std::vector<Eigen::MatrixXd> allFeatures(const LearnCli& cli) {
+  const auto table = readFpsTable(cli.fps_table);
+  std::vector<Eigen::MatrixXd> takes;
+  Progress progress("retarget", static_cast<long long>(cli.files.size()));
+  for (const auto& file : cli.files) {
+    takes.push_back(takeFeatures(file, cli, table));
+    progress.update(static_cast<long long>(takes.size()));
+  }
+  return takes;
+}
+
+motion::LearnOptions learnOptions(const LearnCli& cli) {
+  motion::LearnOptions options;
+  options.max_clusters = cli.clusters;
+  options.vlmm.max_memory = cli.max_memory;
+  if (cli.covariance == "full") {
+    options.covariance = motion::CovarianceChoice::kFull;
+  } else if (cli.covariance == "diag") {
+    options.covariance = motion::CovarianceChoice::kDiagonal;
+  } else if (cli.covariance.starts_with("pca:")) {
+    options.covariance = motion::CovarianceChoice::kPca;
+    try {
+      options.pca_dims = std::stoi(cli.covariance.substr(4));
+    } catch (const std::exception&) {
+      options.pca_dims = 0;
+    }
+    if (options.pca_dims < 1) throw CLI::ValidationError("--covariance", "pca:K needs K ≥ 1");
+  } else {
+    throw CLI::ValidationError("--covariance", "expected full, diag or pca:K");
+  }
+  return options;
+}
+
+void runLearn(const GlobalOptions& global, const LearnCli& cli) {
+  const Stopwatch watch;
+  motion::LearnOptions options = learnOptions(cli);
+  options.seed = global.seed;
+  const std::vector<Eigen::MatrixXd> takes = allFeatures(cli);
+  std::unique_ptr<Progress> progress;
+  options.progress = [&](int clusters, double) {
+    if (!progress) progress = std::make_unique<Progress>("clusters (counting down)", clusters);
+    progress->update(options.max_clusters - clusters + 1);
+  };
+  motion::MotionModel model = motion::learnMotionModel(body::BodyModel::builtin(), takes, options);
+  progress.reset();
+  long long frames = 0;
+  double bits = 0.0;
+  for (const auto& take : takes) {
+    frames += take.rows();
+    bits += model.logLoss(model.labels(take)) * take.rows();
+  }
+  std::string names;
+  for (const auto& f : cli.files) names += (names.empty() ? "" : " ") + std::filesystem::path(f).filename().string();
+  model.provenance = {{"created_by", fmt::format("pirouette {}", PIROUETTE_VERSION)},
+                      {"files", names},
+                      {"fps", fmt::format("{:g}", cli.fps)},
+                      {"frames", std::to_string(frames)},
+                      {"covariance", cli.covariance},
+                      {"max_clusters", std::to_string(cli.clusters)},
+                      {"max_memory", std::to_string(cli.max_memory)},
+                      {"seed", std::to_string(global.seed)}};
+  motion::saveMotionModel(model, cli.output);
+  fmt::print("clusters={} vlmm_states={} memory={} frames={} train_logloss={:.4f} time_s={:.1f}\n", model.clusters.size(),
+             model.vlmm.stateCount(), cli.max_memory, frames, bits / std::max<long long>(frames, 1), watch.seconds());
+}
+
+void runEval(const LearnCli& cli) {
+  const motion::MotionModel model = motion::loadMotionModel(cli.eval_model);
+  const std::vector<Eigen::MatrixXd> takes = allFeatures(cli);
+  double vlmm_bits = 0.0, markov_bits = 0.0;
+  long long frames = 0;
+  fmt::print("{:<28} {:>7} {:>10} {:>10}   (bits per frame)\n", "take", "frames", "vlmm", "markov");
+  for (std::size_t i = 0; i < takes.size(); ++i) {
+    const std::vector<int> labels = model.labels(takes[i]);
+    const double v = model.logLoss(labels), m = model.logLoss(labels, true);
+    fmt::print("{:<28} {:>7} {:>10.4f} {:>10.4f}\n", std::filesystem::path(cli.files[i]).filename().string(), labels.size(), v, m);
+    vlmm_bits += v * labels.size();
+    markov_bits += m * labels.size();
+    frames += static_cast<long long>(labels.size());
+  }
+  fmt::print("heldout_logloss vlmm={:.4f} markov={:.4f} frames={}\n", vlmm_bits / std::max<long long>(frames, 1),
+             markov_bits / std::max<long long>(frames, 1), frames);
+}
+
+}  // namespace
+
+void addLearnCommand(CLI::App& app, const GlobalOptions& options) {
+  auto cli = std::make_shared<LearnCli>();
+  auto* learn = app.add_subcommand("learn", "Learn the behaviour model (clusters + VLMM) from BVH takes, or --eval one");
+  learn->add_option("FILES", cli->files, "BVH takes")->required()->check(CLI::ExistingFile);
+  auto* output = learn->add_option("-o,--output", cli->output, "Motion model file to write");
+  learn->add_option("--eval", cli->eval_model, "Evaluate this model on FILES (held-out log-loss) instead of learning")
+      ->check(CLI::ExistingFile)
+      ->excludes(output);
+  learn->add_option("--fps", cli->fps, "Tracking frame rate the takes are resampled to")->check(CLI::PositiveNumber)->capture_default_str();
+  learn->add_option("--max-memory", cli->max_memory, "VLMM memory N")->check(CLI::Range(0, 32))->capture_default_str();
+  learn->add_option("--start", cli->start, "First frame of each take (unless the fps table says)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  learn->add_option("--clusters", cli->clusters, "k_max of Figueiredo-Jain")->check(CLI::Range(1, 4096))->capture_default_str();
+  learn->add_option("--covariance", cli->covariance, "full, diag or pca:K (full in K principal components)")->capture_default_str();
+  learn->add_option("--fps-table", cli->fps_table, "CSV with file, recorded_fps, first_usable_frame columns")
+      ->check(CLI::ExistingFile);
+  learn->callback([&options, cli, learn] {
+    if (cli->eval_model.empty() && cli->output.empty()) throw CLI::RequiredError("-o or --eval");
+    learnOptions(*cli);  // validates --covariance before any work
+    if (cli->eval_model.empty()) {
+      runLearn(options, *cli);
+    } else {
+      runEval(*cli);
+    }
+    (void)learn;
+  });
+}
+
+}  // namespace pirouette::app

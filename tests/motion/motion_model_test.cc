@@ -1,0 +1,124 @@
+#include "motion/motion_model.h"
+
+#include <filesystem>
+
+#include <gtest/gtest.h>
+
+#include "body/body_model.h"
+#include "core/error.h"
+#include "core/random.h"
+#include "core/text_lines.h"
+#include "motion/features.h"
+
+namespace pirouette::motion {
+namespace {
+
+// Poses drifting through two alternating "motions" (slow swing / fast swing of every joint),
+// so the clusters and the label sequence have structure to find.
+std::vector<Eigen::VectorXd> syntheticTake(const body::BodyModel& model, Rng& rng, int frames) {
+  std::vector<Eigen::VectorXd> poses;
+  Eigen::VectorXd pose = model.restPose();
+  for (int t = 0; t < frames; ++t) {
+    const bool fast = (t / 40) % 2 == 1;
+    for (std::size_t d = 0; d < model.dofs().size(); ++d) {
+      const auto& dof = model.dofs()[d];
+      const double centre = 0.5 * (dof.min + dof.max), half = 0.25 * (dof.max - dof.min);
+      pose[body::kRootDofs + d] = centre + half * std::sin((fast ? 0.3 : 0.05) * t + d) + 0.01 * rng.normal();
+    }
+    poses.push_back(pose);
+  }
+  return poses;
+}
+
+MotionModel learnSynthetic() {
+  const body::BodyModel& body = body::BodyModel::builtin();
+  Rng rng(4);
+  std::vector<Eigen::MatrixXd> takes;
+  for (int i = 0; i < 3; ++i) takes.push_back(featuresFromPoses(body, syntheticTake(body, rng, 600)));
+  LearnOptions options;
+  options.max_clusters = 12;
+  options.pca_dims = 6;
+  return learnMotionModel(body, takes, options);
+}
+
+TEST(Features, AreAnglesAndTheirChangePerFrame) {
+  const body::BodyModel& body = body::BodyModel::builtin();
+  Eigen::VectorXd a = body.restPose(), b = body.restPose();
+  a[body::kRootDofs] = 0.1;
+  b[body::kRootDofs] = 0.25;
+  b[0] = 5.0;  // root position is not a feature
+  const Eigen::MatrixXd f = featuresFromPoses(body, {a, b});
+  ASSERT_EQ(f.rows(), 1);
+  ASSERT_EQ(f.cols(), 38);
+  EXPECT_DOUBLE_EQ(f(0, 0), 0.25);
+  EXPECT_DOUBLE_EQ(f(0, 19), 0.15);
+  EXPECT_DOUBLE_EQ(anglesOf(f.row(0).transpose())[0], 0.25);
+}
+
+TEST(MotionModel, LearnsClustersWithSquareRootsAndAConsistentAutomaton) {
+  const MotionModel model = learnSynthetic();
+  EXPECT_GE(model.clusters.size(), 2u);
+  for (const Cluster& c : model.clusters) {
+    EXPECT_TRUE((c.sqrt_cov * c.sqrt_cov).isApprox(c.cov, 1e-8));
+    EXPECT_GE(c.stay, 0.0);
+    EXPECT_LT(c.stay, 1.0);
+  }
+  EXPECT_EQ(model.vlmm.alphabetSize(), static_cast<int>(model.clusters.size()));
+  EXPECT_EQ(model.markov.maxMemory(), 1);
+}
+
+TEST(MotionModel, FileRoundTripKeepsEverything) {
+  const MotionModel model = learnSynthetic();
+  const auto path = std::filesystem::temp_directory_path() / ("pirouette_model_" + std::to_string(::getpid()) + ".motion");
+  saveMotionModel(model, path);
+  const MotionModel again = loadMotionModel(path);
+  std::filesystem::remove(path);
+  ASSERT_EQ(again.clusters.size(), model.clusters.size());
+  for (std::size_t k = 0; k < model.clusters.size(); ++k) {
+    EXPECT_TRUE(again.clusters[k].mean.isApprox(model.clusters[k].mean, 1e-8));
+    EXPECT_TRUE(again.clusters[k].cov.isApprox(model.clusters[k].cov, 1e-8));
+    EXPECT_NEAR(again.clusters[k].stay, model.clusters[k].stay, 1e-9);
+  }
+  EXPECT_EQ(again.vlmm.contexts(), model.vlmm.contexts());
+  EXPECT_EQ(again.vlmm.tau(), model.vlmm.tau());
+  EXPECT_EQ(again.dof_names, model.dof_names);
+}
+
+TEST(MotionModel, MalformedFilesGiveFileLineErrors) {
+  const MotionModel model = learnSynthetic();
+  const auto path = std::filesystem::temp_directory_path() / ("pirouette_bad_" + std::to_string(::getpid()) + ".motion");
+  saveMotionModel(model, path);
+  const std::string good = readTextFile(path);
+  std::filesystem::remove(path);
+  auto expectError = [](const std::string& text, const std::string& part) {
+    try {
+      parseMotionModel(text, "m.motion");
+      ADD_FAILURE() << "no error, expected: " << part;
+    } catch (const Error& e) {
+      EXPECT_EQ(std::string(e.what()).rfind("m.motion:", 0), 0u) << e.what();
+      EXPECT_NE(std::string(e.what()).find(part), std::string::npos) << e.what();
+    }
+  };
+  expectError("pirouette-motion 7\n", "version 7");
+  expectError(good.substr(0, good.size() / 2), "");
+  const auto mean = good.find("\nmean ");
+  std::string bad_number = good;
+  bad_number[mean + 6] = 'x';
+  expectError(bad_number, "expected a number");
+  const auto tau = good.find("\ntau ");
+  const std::string bad_state = good.substr(0, tau + 5) + "999999" + good.substr(tau + 6);
+  expectError(bad_state, "whole number");
+  expectError(good + "extra 1\n", "unexpected lines");
+}
+
+TEST(MotionModel, LogLossChargesStaysAndChanges) {
+  const MotionModel model = learnSynthetic();
+  // A label sequence that never changes costs −log₂ stay per frame after the first.
+  const std::vector<int> still(50, 0);
+  const double stay = model.clusters[0].stay;
+  const double expected = (-std::log2(model.vlmm.probability(0, 0)) - 49 * std::log2(stay)) / 50;
+  EXPECT_NEAR(model.logLoss(still), expected, 1e-12);
+}
+
+}  // namespace
+}  // namespace pirouette::motion
