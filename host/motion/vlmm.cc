@@ -72,7 +72,8 @@ double chiSquaredQuantile(double df, double z) {
 // RST's condition — some symbol predicted with probability ≥ threshold whose probability
 // differs from the parent suffix's by a factor ≥ ratio — and, so that sampling noise in rare
 // contexts does not grow the tree, a G-test against the parent at the 0.1 % level.
-bool significant(const std::vector<double>& counts, const std::vector<double>& parent, double threshold, double ratio) {
+bool significant(const std::vector<double>& counts, const std::vector<double>& parent, double threshold, double ratio,
+                 double z) {
   double total = 0.0;
   for (const double c : counts) total += c;
   if (total == 0.0) return false;
@@ -88,8 +89,8 @@ bool significant(const std::vector<double>& counts, const std::vector<double>& p
     if (p < threshold) continue;
     if (parent[a] == 0.0 || p / parent[a] >= ratio || p / parent[a] <= 1.0 / ratio) differs = true;
   }
-  constexpr double kZ = 3.09;  // one-sided 0.1 %
-  return differs && observed > 1 && g >= chiSquaredQuantile(observed - 1, kZ);
+  if (z < 0) return differs;
+  return differs && observed > 1 && g >= chiSquaredQuantile(observed - 1, z);
 }
 
 void insertWithSuffixes(std::set<Context>& nodes, Context s) {
@@ -126,7 +127,7 @@ Vlmm Vlmm::learn(const std::vector<std::vector<int>>& sequences, int alphabet, c
   while (!candidates.empty()) {
     const Context s = candidates.front();
     candidates.pop_front();
-    if (!options.prune || significant(counts.raw(s), counts.conditional(suffixOf(s)), threshold, options.ratio)) {
+    if (!options.prune || significant(counts.raw(s), counts.conditional(suffixOf(s)), threshold, options.ratio, options.significance_z)) {
       insertWithSuffixes(tree, s);
     }
     if (static_cast<int>(s.size()) < options.max_memory) {

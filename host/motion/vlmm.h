@@ -6,8 +6,8 @@
 //
 // Learning keeps a context s (and all its suffixes) when it occurs with probability ≥ P_min
 // and, for some symbol σ, P(σ|s) ≥ (1+α)·γ_min and P(σ|s) differs from P(σ|suffix(s)) by a
-// factor ≥ r, and — our addition, so that sampling noise in rare contexts does not grow the
-// tree — its next-symbol counts pass a G-test against the parent's distribution at 0.1 %.
+// factor ≥ r, and — optionally, our addition against sampling noise in rare contexts — its
+// next-symbol counts pass a G-test against the parent's distribution.
 // Next-symbol distributions are smoothed twice: the counts of a context are shrunk towards its
 // parent's distribution (a Dirichlet prior of `backoff` pseudo-counts centred on the parent:
 // P̃(σ|s) = (n(s,σ) + β·P̃(σ|suffix s)) / (n(s) + β), so rarely seen long contexts lean on
@@ -33,7 +33,11 @@ struct VlmmOptions {
   double alpha = 0.0;                      // (1+α)·γ_min: a prediction that matters
   double ratio = 1.05;                     // r
   bool prune = true;  // false: keep every context seen with P ≥ P_min (a full N-th order chain)
-  double backoff = 2.0;  // β
+  double backoff = 8.0;  // β
+  // An optional G-test against the parent, at this many standard deviations (3.09: 0.1 %);
+  // < 0: off, Ron–Singer–Tishby as published. Off by default: on the CMU takes the back-off
+  // already tames rare contexts, and pruning them cost held-out log-loss (closing note, issue 4).
+  double significance_z = -1.0;
 };
 
 class Vlmm {

@@ -66,6 +66,7 @@ VlmmOptions testOptions() {
   VlmmOptions options;
   options.max_memory = 4;
   options.ratio = 1.2;
+  options.significance_z = 3.09;  // 60 000 symbols of a 3-letter source: sampling noise must not grow the tree
   return options;
 }
 
