@@ -7,6 +7,7 @@
 
 #include "core/error.h"
 #include "core/text_lines.h"
+#include "support/mutate.h"
 #include "support/shared_data.h"
 #include "support/test_seed.h"
 
@@ -147,18 +148,7 @@ TEST(BvhFuzz, MutatedCorpusNeverCrashes) {
                                            "Frames:", "Frame", "Time:", "nan", "1e308", "-0", "\r\n", "\t", "999999999"};
   int parsed = 0, rejected = 0;
   for (int i = 0; i < 3000; ++i) {
-    std::string text = corpus[rng() % corpus.size()];
-    const int edits = 1 + static_cast<int>(rng() % 4);
-    for (int e = 0; e < edits && !text.empty(); ++e) {
-      const std::size_t at = rng() % text.size();
-      switch (rng() % 5) {
-        case 0: text[at] = static_cast<char>(rng() % 256); break;
-        case 1: text.erase(at, 1 + rng() % 16); break;
-        case 2: text.insert(at, tokens[rng() % tokens.size()]); break;
-        case 3: text.resize(at); break;
-        case 4: text.insert(at, text.substr(rng() % text.size(), rng() % 64)); break;
-      }
-    }
+    const std::string text = testing::mutate(corpus[rng() % corpus.size()], tokens, rng);
     try {
       const BvhMotion motion = parseBvh(text, "mutant.bvh");
       for (int f = 0; f < std::min(motion.frameCount(), 3); ++f) bvhJointPositions(motion, f);

@@ -5,10 +5,14 @@
 #include <gtest/gtest.h>
 
 #include "body/body_model.h"
+#include "body/skeleton_map.h"
+#include "core/embedded_assets.h"
 #include "core/error.h"
 #include "core/random.h"
 #include "core/text_lines.h"
 #include "motion/features.h"
+#include "support/mutate.h"
+#include "support/test_seed.h"
 
 namespace pirouette::motion {
 namespace {
@@ -109,6 +113,34 @@ TEST(MotionModel, MalformedFilesGiveFileLineErrors) {
   const std::string bad_state = good.substr(0, tau + 5) + "999999" + good.substr(tau + 6);
   expectError(bad_state, "whole number");
   expectError(good + "extra 1\n", "unexpected lines");
+}
+
+TEST(TextParsersFuzz, MutatedModelsMapsAndMotionFilesNeverCrash) {
+  // Every mutant parses or throws pirouette::Error: nothing else, no crash (also run under
+  // the asan preset).
+  PIROUETTE_FRESH_SEED(seed);
+  std::mt19937_64 rng(seed);
+  const auto path = std::filesystem::temp_directory_path() / ("pirouette_fuzz_" + std::to_string(::getpid()) + ".motion");
+  saveMotionModel(learnSynthetic(), path);
+  const std::string motion = readTextFile(path);
+  std::filesystem::remove(path);
+  const std::string body = std::string(embeddedAsset("body/default.body"));
+  const std::string skeleton = std::string(embeddedAsset("skeletons/cmu-daz.skeleton"));
+  const std::vector<std::string> tokens = {"\n", " ", "#", "-", "nan", "1e400", "-1", "0", "999999999", "segment",
+                                           "dof", "point", "cluster", "state", "gamma", "tau", "mean", "cov"};
+  int rejected = 0;
+  for (int i = 0; i < 1500; ++i) {
+    try {
+      switch (i % 3) {
+        case 0: body::BodyModel::parse(testing::mutate(body, tokens, rng), "mutant.body"); break;
+        case 1: body::SkeletonMap::parse(testing::mutate(skeleton, tokens, rng), "mutant.skeleton"); break;
+        case 2: parseMotionModel(testing::mutate(motion, tokens, rng), "mutant.motion"); break;
+      }
+    } catch (const Error&) {
+      ++rejected;
+    }
+  }
+  EXPECT_GT(rejected, 0);
 }
 
 TEST(MotionModel, LogLossChargesStaysAndChanges) {
