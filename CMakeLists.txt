@@ -48,6 +48,7 @@ add_library(pirouette_core STATIC
   host/motion/features.cc
   host/motion/mixture.cc
   host/motion/motion_model.cc
+  host/motion/synthesis.cc
   host/motion/vlmm.cc
 )
 target_include_directories(pirouette_core PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}/host"
@@ -84,6 +85,7 @@ add_executable(pirouette
   host/app/cmd_bench.cc
   host/app/cmd_bvh.cc
   host/app/cmd_learn.cc
+  host/app/cmd_synth.cc
   host/app/cmd_demo.cc
   host/app/cmd_devices.cc
 )

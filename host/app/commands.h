@@ -24,5 +24,6 @@ void addDemoCommand(CLI::App& app, const GlobalOptions& options);
 void addBenchCommand(CLI::App& app, const GlobalOptions& options);
 void addBvhCommand(CLI::App& app, const GlobalOptions& options);
 void addLearnCommand(CLI::App& app, const GlobalOptions& options);
+void addSynthCommand(CLI::App& app, const GlobalOptions& options);
 
 }  // namespace pirouette::app

@@ -45,6 +45,7 @@ int run(int argc, char** argv) {
   addBenchCommand(app, options);
   addBvhCommand(app, options);
   addLearnCommand(app, options);
+  addSynthCommand(app, options);
 
   try {
     app.parse(argc, argv);

@@ -1,6 +1,7 @@
 #include "motion/motion_model.h"
 
 #include <filesystem>
+#include <set>
 
 #include <gtest/gtest.h>
 
@@ -11,6 +12,7 @@
 #include "core/random.h"
 #include "core/text_lines.h"
 #include "motion/features.h"
+#include "motion/synthesis.h"
 #include "support/mutate.h"
 #include "support/test_seed.h"
 
@@ -141,6 +143,28 @@ TEST(TextParsersFuzz, MutatedModelsMapsAndMotionFilesNeverCrash) {
     }
   }
   EXPECT_GT(rejected, 0);
+}
+
+TEST(Synthesis, TraversesClustersWithinTheBoundsDeterministically) {
+  const MotionModel model = learnSynthetic();
+  const body::BodyModel& body = body::BodyModel::builtin();
+  SynthesisOptions options;
+  options.frames = 2000;
+  options.seed = 5;
+  const Synthesized a = synthesize(model, body, options), b = synthesize(model, body, options);
+  ASSERT_EQ(a.features.size(), 2000u);
+  EXPECT_EQ(a.clusters, b.clusters);
+  const Eigen::VectorXd lower = body.lowerBounds().tail(19), upper = body.upperBounds().tail(19);
+  for (const Eigen::VectorXd& x : a.features) {
+    ASSERT_TRUE(x.allFinite());
+    EXPECT_TRUE((x.head(19).array() >= lower.array()).all() && (x.head(19).array() <= upper.array()).all());
+  }
+  std::set<int> visited(a.clusters.begin(), a.clusters.end());
+  EXPECT_GE(visited.size(), 2u);
+  // The generated poses stand on the floor at rest height and keep the angles.
+  const auto poses = posesFromFeatures(body, a.features);
+  EXPECT_GT(poses[0][2], 0.8);
+  EXPECT_TRUE(poses[7].tail(19).isApprox(a.features[7].head(19)));
 }
 
 TEST(MotionModel, LogLossChargesStaysAndChanges) {

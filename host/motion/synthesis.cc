@@ -1,0 +1,109 @@
+#include "motion/synthesis.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <Eigen/Cholesky>
+
+#include "body/kinematics.h"
+#include "core/error.h"
+#include "core/random.h"
+
+namespace pirouette::motion {
+namespace {
+
+Eigen::VectorXd standardNormal(Eigen::Index size, Rng& rng) {
+  Eigen::VectorXd z(size);
+  for (Eigen::Index i = 0; i < size; ++i) z[i] = rng.normal();
+  return z;
+}
+
+int drawFromLogWeights(const std::vector<double>& log_weights, Rng& rng) {
+  const double top = *std::max_element(log_weights.begin(), log_weights.end());
+  double total = 0.0;
+  for (const double w : log_weights) total += std::exp(w - top);
+  double u = rng.uniform() * total;
+  for (std::size_t k = 0; k < log_weights.size(); ++k) {
+    u -= std::exp(log_weights[k] - top);
+    if (u <= 0) return static_cast<int>(k);
+  }
+  return static_cast<int>(log_weights.size()) - 1;
+}
+
+}  // namespace
+
+Synthesized synthesize(const MotionModel& model, const body::BodyModel& body, const SynthesisOptions& options) {
+  const int joints = static_cast<int>(body.dofs().size());
+  if (model.dimension() != 2 * joints) throw Error("synthesize: the motion model does not fit the body model");
+  if (options.frames < 1) throw Error("synthesize: need at least one frame");
+  Rng rng(options.seed);
+  const Eigen::VectorXd lower = body.lowerBounds().tail(joints), upper = body.upperBounds().tail(joints);
+  const int k_count = static_cast<int>(model.clusters.size());
+  std::vector<Eigen::LLT<Eigen::MatrixXd>> factors;
+  std::vector<double> log_norm;
+  for (const Cluster& c : model.clusters) {
+    factors.emplace_back(c.cov);
+    const Eigen::MatrixXd l = factors.back().matrixL();
+    log_norm.push_back(-l.diagonal().array().log().sum() - 0.5 * c.mean.size() * std::log(2 * M_PI));
+  }
+  auto logDensity = [&](int k, const Eigen::VectorXd& x) {
+    const Eigen::VectorXd z = factors[k].matrixL().solve(x - model.clusters[k].mean);
+    return log_norm[k] - 0.5 * z.squaredNorm();
+  };
+  auto sampleFrom = [&](int k) {
+    Eigen::VectorXd x = model.clusters[k].mean + model.clusters[k].sqrt_cov * standardNormal(model.dimension(), rng);
+    x.head(joints) = x.head(joints).cwiseMax(lower).cwiseMin(upper);
+    return x;
+  };
+
+  Synthesized out;
+  int state = model.vlmm.startState();
+  std::vector<double> first(k_count);
+  for (int k = 0; k < k_count; ++k) first[k] = std::log(model.vlmm.probability(state, k));
+  int cluster = drawFromLogWeights(first, rng);
+  state = model.vlmm.next(state, cluster);
+  Eigen::VectorXd x = sampleFrom(cluster);
+  for (int t = 0; t < options.frames; ++t) {
+    out.features.push_back(x);
+    out.clusters.push_back(cluster);
+    // Eq. 2 over every cluster, the current one weighted by its stay probability.
+    std::vector<double> log_weights(k_count);
+    const double stay = model.clusters[cluster].stay;
+    const double leave = 1.0 - model.vlmm.probability(state, cluster);
+    for (int k = 0; k < k_count; ++k) {
+      const double p = k == cluster ? stay : (1.0 - stay) * model.vlmm.probability(state, k) / leave;
+      log_weights[k] = logDensity(k, x) + std::log(std::max(p, 1e-300));
+    }
+    const int next = drawFromLogWeights(log_weights, rng);
+    if (next == cluster) {
+      // Eq. 3: local dynamics with noise from the cluster's own covariance.
+      const Eigen::VectorXd noise = model.clusters[cluster].sqrt_cov * standardNormal(model.dimension(), rng);
+      x.tail(joints) += options.attenuation * noise.tail(joints);
+      x.head(joints) += x.tail(joints) + options.attenuation * noise.head(joints);
+      x.head(joints) = x.head(joints).cwiseMax(lower).cwiseMin(upper);
+    } else {
+      cluster = next;
+      state = model.vlmm.next(state, cluster);
+      x = sampleFrom(cluster);
+    }
+  }
+  return out;
+}
+
+std::vector<Eigen::VectorXd> posesFromFeatures(const body::BodyModel& body, const std::vector<Eigen::VectorXd>& features) {
+  const int joints = static_cast<int>(body.dofs().size());
+  // Stand the rest pose on the floor: the root height that puts the lowest point at z = 0.
+  const auto rest = body::forwardKinematics(body, Eigen::VectorXd::Zero(body.poseSize()));
+  double lowest = 0.0;
+  for (const auto& frame : rest) lowest = std::min({lowest, frame.joint.z(), frame.end.z()});
+  std::vector<Eigen::VectorXd> poses;
+  for (const Eigen::VectorXd& x : features) {
+    Eigen::VectorXd pose = Eigen::VectorXd::Zero(body.poseSize());
+    pose[2] = -lowest;
+    pose.tail(joints) = x.head(joints);
+    poses.push_back(pose);
+  }
+  return poses;
+}
+
+}  // namespace pirouette::motion
