@@ -66,7 +66,10 @@ VlmmOptions testOptions() {
   VlmmOptions options;
   options.max_memory = 4;
   options.ratio = 1.2;
-  options.significance_z = 3.09;  // 60 000 symbols of a 3-letter source: sampling noise must not grow the tree
+  // Sampling noise must not grow the tree: ~300 candidate contexts are tested, so each test is
+  // at 1e-6 (z = 4.75) for a false context in well under 1 % of runs; the true contexts' G
+  // statistics are in the thousands.
+  options.significance_z = 4.75;
   return options;
 }
 
