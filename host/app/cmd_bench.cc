@@ -80,20 +80,12 @@ void runBenchKl(const GlobalOptions& global, const BenchKlOptions& bench) {
   try {
     const gpu::Backend backend = gpu::Backend::open(gpu::BackendKind::kVulkan, contextOptions(global));
     auto vulkan = particle_kl::createParticleKl(backend);
-    vulkan->resize(bench.particles, bench.blobs);
-    std::copy(cpu->modelBlobs().begin(), cpu->modelBlobs().end(), vulkan->modelBlobs().begin());
-    std::copy(cpu->observedBlobs().begin(), cpu->observedBlobs().end(), vulkan->observedBlobs().begin());
+    particle_kl::copyInputs(*cpu, *vulkan);
     vulkan_result = measure(*vulkan, bench.seconds);
     report["vulkan"] = toJson(*vulkan_result, bench.particles);
     report["vulkan"]["device"] = backend.context()->info().name;
     report["vulkan"]["driver"] = backend.context()->info().driver_info;
-    double worst = 0.0;
-    const auto expected = cpu->run();
-    const auto actual = vulkan->run();
-    for (std::size_t p = 0; p < expected.size(); ++p) {
-      worst = std::max(worst, std::abs(double{actual[p]} - expected[p]) / std::max(1.0, std::abs(double{expected[p]})));
-    }
-    report["vulkan"]["max_relative_difference_vs_cpu"] = worst;
+    report["vulkan"]["max_relative_difference_vs_cpu"] = particle_kl::maxRelativeDifference(cpu->run(), vulkan->run());
     report["vulkan_over_cpu"] = cpu_result.median_ms / vulkan_result->median_ms;
   } catch (const gpu::Unavailable& e) {
     report["vulkan"] = {{"unavailable", e.what()}};

@@ -77,15 +77,9 @@ void runDemo(const GlobalOptions& global, const DemoOptions& demo) {
 
   if (backend.isVulkan()) {
     auto reference = particle_kl::createParticleKl(gpu::Backend::cpu());
-    reference->resize(demo.particles, demo.blobs);
-    std::copy(pass->modelBlobs().begin(), pass->modelBlobs().end(), reference->modelBlobs().begin());
-    std::copy(pass->observedBlobs().begin(), pass->observedBlobs().end(), reference->observedBlobs().begin());
-    const auto expected = reference->run();
-    double worst = 0.0;
-    for (std::size_t p = 0; p < expected.size(); ++p) {
-      worst = std::max(worst, std::abs(divergence[p] - expected[p]) / std::max(1.0, std::abs(double{expected[p]})));
-    }
-    fmt::print("  check    Vulkan vs CPU reference: max relative difference {:.2e}\n", worst);
+    particle_kl::copyInputs(*pass, *reference);
+    fmt::print("  check    Vulkan vs CPU reference: max relative difference {:.2e}\n",
+               particle_kl::maxRelativeDifference(reference->run(), result));
   }
 }
 

@@ -35,10 +35,10 @@ std::map<std::string, TakeInfo> readFpsTable(const std::string& path) {
   std::map<std::string, TakeInfo> table;
   if (path.empty()) return table;
   std::stringstream text(readTextFile(path));
-  std::string line;
+  std::string line, field_text;
   std::getline(text, line);
   std::vector<std::string> header;
-  for (std::stringstream row(line); std::getline(row, line, ',');) header.push_back(line);
+  for (std::stringstream row(line); std::getline(row, field_text, ',');) header.push_back(field_text);
   auto column = [&](const std::string& name) {
     const auto at = std::find(header.begin(), header.end(), name);
     if (at == header.end()) throw Error(fmt::format("{}:1: no '{}' column", path, name));
@@ -49,7 +49,7 @@ std::map<std::string, TakeInfo> readFpsTable(const std::string& path) {
   while (std::getline(text, line)) {
     ++number;
     std::vector<std::string> fields;
-    for (std::stringstream row(line); std::getline(row, line, ',');) fields.push_back(line);
+    for (std::stringstream row(line); std::getline(row, field_text, ',');) fields.push_back(field_text);
     if (fields.size() <= std::max({file, fps, first})) throw fileError(path, number, "too few columns");
     try {
       table[std::filesystem::path(fields[file]).stem().string()] = {std::stod(fields[fps]), std::stoi(fields[first])};
@@ -188,7 +188,7 @@ void addLearnCommand(CLI::App& app, const GlobalOptions& options) {
   learn->add_option("--covariance", cli->covariance, "full, diag or pca:K (full in K principal components)")->capture_default_str();
   learn->add_option("--fps-table", cli->fps_table, "CSV with file, recorded_fps, first_usable_frame columns")
       ->check(CLI::ExistingFile);
-  learn->callback([&options, cli, learn] {
+  learn->callback([&options, cli] {
     if (cli->eval_model.empty() && cli->output.empty()) throw CLI::RequiredError("-o or --eval");
     learnOptions(*cli);  // validates --covariance before any work
     if (cli->eval_model.empty()) {
@@ -196,7 +196,6 @@ void addLearnCommand(CLI::App& app, const GlobalOptions& options) {
     } else {
       runEval(*cli);
     }
-    (void)learn;
   });
 }
 

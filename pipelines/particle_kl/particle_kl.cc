@@ -1,5 +1,6 @@
 #include "pipelines/particle_kl/particle_kl.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include "core/error.h"
@@ -38,6 +39,22 @@ Blob unpackModelBlob(const ModelBlob& packed) {
   blob.shape.cov << d.x, o.x, o.y, o.x, d.y, o.z, o.y, o.z, d.z;
   blob.weight = packed.mean_weight.w;
   return blob;
+}
+
+void copyInputs(ParticleKl& from, ParticleKl& to) {
+  to.resize(from.particleCount(), from.blobCount());
+  std::copy(from.modelBlobs().begin(), from.modelBlobs().end(), to.modelBlobs().begin());
+  std::copy(from.observedBlobs().begin(), from.observedBlobs().end(), to.observedBlobs().begin());
+}
+
+double maxRelativeDifference(std::span<const float> expected, std::span<const float> actual) {
+  if (expected.size() != actual.size()) throw Error("maxRelativeDifference: sizes differ");
+  double worst = 0.0;
+  for (std::size_t i = 0; i < expected.size(); ++i) {
+    const double e = expected[i];
+    worst = std::max(worst, std::abs(double{actual[i]} - e) / std::max(1.0, std::abs(e)));
+  }
+  return worst;
 }
 
 std::unique_ptr<ParticleKl> createParticleKl(const gpu::Backend& backend) {

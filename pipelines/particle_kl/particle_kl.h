@@ -56,4 +56,9 @@ class ParticleKl {
 
 std::unique_ptr<ParticleKl> createParticleKl(const gpu::Backend& backend);
 
+// Resizes `to` like `from` and copies its inputs, so two backends evaluate the same batch.
+void copyInputs(ParticleKl& from, ParticleKl& to);
+// max |actual − expected| / max(1, |expected|): how far a backend strays from the reference.
+double maxRelativeDifference(std::span<const float> expected, std::span<const float> actual);
+
 }  // namespace pirouette::particle_kl

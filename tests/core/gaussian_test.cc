@@ -18,19 +18,24 @@ struct Estimate {
   double standard_error = 0.0;
 };
 
-// Monte-Carlo D_KL(f‖g) = E_f[ln f(x) − ln g(x)] from `n` samples of f: independent of the
-// closed form (it uses only sampling and log-densities).
-Estimate monteCarloKl(const Gaussian3& f, const Gaussian3& g, int n, Rng& rng) {
+// Mean of value(draw()) over n draws, with its standard error.
+template <typename Draw, typename Value>
+Estimate monteCarlo(int n, Draw draw, Value value) {
   double sum = 0.0, sum_sq = 0.0;
   for (int i = 0; i < n; ++i) {
-    const Eigen::Vector3d x = sample(f, rng);
-    const double v = logDensity(f, x) - logDensity(g, x);
+    const double v = value(draw());
     sum += v;
     sum_sq += v * v;
   }
   const double mean = sum / n;
-  const double variance = sum_sq / n - mean * mean;
-  return {mean, std::sqrt(variance / n)};
+  return {mean, std::sqrt((sum_sq / n - mean * mean) / n)};
+}
+
+// Monte-Carlo D_KL(f‖g) = E_f[ln f(x) − ln g(x)] from `n` samples of f: independent of the
+// closed form (it uses only sampling and log-densities).
+Estimate monteCarloKl(const Gaussian3& f, const Gaussian3& g, int n, Rng& rng) {
+  return monteCarlo(n, [&] { return sample(f, rng); },
+                    [&](const Eigen::Vector3d& x) { return logDensity(f, x) - logDensity(g, x); });
 }
 
 Gaussian3 randomGaussian(Rng& rng) {
@@ -85,19 +90,15 @@ TEST(MatchedMixtureKl, ApproximatesTheTrueMixtureKlWhenBlobsAreSeparated) {
     observed.push_back({{centre + Eigen::Vector3d(0.02, -0.01, 0.03), randomCovariance(rng, 0.03, 0.1)}, betas[i]});
   }
   // Sample F: pick a component by weight, then sample it.
-  const int n = 200000;
-  double sum = 0.0, sum_sq = 0.0;
-  for (int s = 0; s < n; ++s) {
-    const double u = rng.uniform();
-    const int i = u < alphas[0] ? 0 : (u < alphas[0] + alphas[1] ? 1 : 2);
-    const Eigen::Vector3d x = sample(model[i].shape, rng);
-    const double v = logDensity(model, x) - logDensity(observed, x);
-    sum += v;
-    sum_sq += v * v;
-  }
-  const double mean = sum / n;
-  const double standard_error = std::sqrt((sum_sq / n - mean * mean) / n);
-  EXPECT_NEAR(matchedMixtureKl(model, observed), mean, 5 * standard_error);
+  const Estimate truth = monteCarlo(
+      200000,
+      [&] {
+        const double u = rng.uniform();
+        const int i = u < alphas[0] ? 0 : (u < alphas[0] + alphas[1] ? 1 : 2);
+        return sample(model[i].shape, rng);
+      },
+      [&](const Eigen::Vector3d& x) { return logDensity(model, x) - logDensity(observed, x); });
+  EXPECT_NEAR(matchedMixtureKl(model, observed), truth.mean, 5 * truth.standard_error);
 }
 
 TEST(MatchedMixtureKl, ReducesToTheWeightsWhenShapesAgreeAndSkipsZeroWeights) {
