@@ -23,6 +23,7 @@ find_package(nlohmann_json 3 REQUIRED)
 find_package(fmt REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(Vulkan REQUIRED COMPONENTS glslangValidator)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
 
 add_compile_options(-Wall -Wextra -Wpedantic)
 
@@ -30,7 +31,12 @@ add_compile_options(-Wall -Wextra -Wpedantic)
 pirouette_embed_assets(pirouette_assets
   BASE_DIR "${CMAKE_CURRENT_SOURCE_DIR}/assets"
   FILES body/default.body skeletons/cmu-daz.skeleton skeletons/cmu-motionbuilder.skeleton
-        skeletons/pirouette.skeleton)
+        choreography/plie.phrase choreography/tendu.phrase choreography/port_de_bras.phrase
+        choreography/arabesque.phrase choreography/pirouette.phrase choreography/jump.phrase
+        choreography/walk.phrase choreography/turn.phrase choreography/reach.phrase choreography/wave.phrase
+        choreography/test.phrase
+        skeletons/pirouette.skeleton
+        rigs/paper4.rig rigs/ring8.rig studio/subject.surfaces)
 
 add_library(pirouette_core STATIC
   host/core/error.cc
@@ -42,9 +48,11 @@ add_library(pirouette_core STATIC
   host/core/tree.cc
   host/body/body_model.cc
   host/body/bvh.cc
+  host/body/choreography.cc
   host/body/kinematics.cc
   host/body/retarget.cc
   host/body/skeleton_map.cc
+  host/body/take_table.cc
   host/motion/features.cc
   host/motion/mixture.cc
   host/motion/motion_model.cc
@@ -55,6 +63,16 @@ target_include_directories(pirouette_core PUBLIC "${CMAKE_CURRENT_SOURCE_DIR}/ho
                                                  "${CMAKE_CURRENT_SOURCE_DIR}")
 target_link_libraries(pirouette_core PUBLIC Eigen3::Eigen fmt::fmt spdlog::spdlog Threads::Threads PRIVATE pirouette_assets)
 target_compile_definitions(pirouette_core PUBLIC PIROUETTE_VERSION="${PROJECT_VERSION}")
+
+# --- pirouette_vision: cameras, calibration and the synthetic studio (OpenCV, no Vulkan) ---
+add_library(pirouette_vision STATIC
+  host/vision/camera.cc
+  host/io/rig.cc
+  host/io/render_sequence.cc
+  host/io/studio.cc
+)
+target_link_libraries(pirouette_vision PUBLIC pirouette_core ${OpenCV_LIBS} PRIVATE pirouette_assets nlohmann_json::nlohmann_json)
+target_include_directories(pirouette_vision SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 
 # --- pirouette_compute: the Vulkan layer, the compute passes and their CPU references -------
 pirouette_add_shaders(pirouette_shaders
@@ -83,13 +101,17 @@ target_compile_definitions(pirouette_compute PRIVATE VULKAN_HPP_ENABLE_DYNAMIC_L
 add_executable(pirouette
   host/app/main.cc
   host/app/cmd_bench.cc
+  host/app/cmd_bench_render.cc
+  host/app/bvh_input.cc
   host/app/cmd_bvh.cc
+  host/app/cmd_choreo.cc
+  host/app/cmd_render.cc
   host/app/cmd_learn.cc
   host/app/cmd_synth.cc
   host/app/cmd_demo.cc
   host/app/cmd_devices.cc
 )
-target_link_libraries(pirouette PRIVATE pirouette_compute CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_link_libraries(pirouette PRIVATE pirouette_compute pirouette_vision CLI11::CLI11 nlohmann_json::nlohmann_json)
 set_target_properties(pirouette PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")
 
 if(PIROUETTE_BUILD_TESTS)

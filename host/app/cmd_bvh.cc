@@ -10,6 +10,7 @@
 #include <fmt/format.h>
 #include <fmt/os.h>
 
+#include "app/bvh_input.h"
 #include "app/commands.h"
 #include "body/body_model.h"
 #include "body/bvh.h"
@@ -20,48 +21,6 @@
 
 namespace pirouette::app {
 namespace {
-
-struct BvhInputOptions {
-  std::string file;
-  std::optional<double> source_fps;  // overrides the header's Frame Time
-  std::string units;                 // empty: detected
-  std::string skeleton;              // built-in name or map file; empty: detected
-};
-
-void addInputOptions(CLI::App* command, BvhInputOptions& input) {
-  command->add_option("FILE", input.file, "BVH file")->required()->check(CLI::ExistingFile);
-  command->add_option("--source-fps", input.source_fps,
-                      "The take's real frame rate, when the header's Frame Time is wrong (CMU salsa: 60)")
-      ->check(CLI::PositiveNumber);
-  command->add_option("--units", input.units, "File units: m, cm, mm, inch, ft, cmu or metres per unit (default: detected)");
-  command->add_option("--skeleton", input.skeleton,
-                      "Skeleton convention: cmu-daz, cmu-motionbuilder or a .skeleton file (default: detected)");
-}
-
-body::BvhMotion readInput(const BvhInputOptions& input, int first_frame = 0) {
-  body::BvhReadOptions options;
-  if (input.source_fps) options.frame_time = 1.0 / *input.source_fps;
-  options.first_frame = first_frame;
-  return body::readBvh(input.file, options);
-}
-
-struct ResolvedSkeleton {
-  std::optional<body::SkeletonMap> owned;
-  const body::SkeletonMap* map = nullptr;
-};
-
-ResolvedSkeleton resolveSkeleton(const BvhInputOptions& input, const body::BvhMotion& motion) {
-  ResolvedSkeleton resolved;
-  if (input.skeleton.empty()) {
-    resolved.map = &body::SkeletonMap::detectFor(motion);
-  } else if (input.skeleton.find('/') != std::string::npos || input.skeleton.ends_with(".skeleton")) {
-    resolved.owned = body::SkeletonMap::load(input.skeleton);
-    resolved.map = &*resolved.owned;
-  } else {
-    resolved.map = &body::SkeletonMap::named(input.skeleton);
-  }
-  return resolved;
-}
 
 void runInfo(const BvhInputOptions& input) {
   const body::BvhMotion motion = readInput(input);

@@ -3,11 +3,8 @@
 // first-order Markov chain on the same clusters.
 #include <algorithm>
 #include <cmath>
-#include <fstream>
-#include <map>
 #include <memory>
 #include <optional>
-#include <sstream>
 
 #include <fmt/format.h>
 
@@ -15,50 +12,15 @@
 #include "body/body_model.h"
 #include "body/bvh.h"
 #include "body/retarget.h"
+#include "body/take_table.h"
 #include "core/error.h"
 #include "core/progress.h"
-#include "core/text_lines.h"
 #include "core/timer.h"
 #include "motion/features.h"
 #include "motion/motion_model.h"
 
 namespace pirouette::app {
 namespace {
-
-// The shared manifest.csv: per take its real frame rate and first usable frame.
-struct TakeInfo {
-  std::optional<double> fps;
-  std::optional<int> first_frame;
-};
-
-std::map<std::string, TakeInfo> readFpsTable(const std::string& path) {
-  std::map<std::string, TakeInfo> table;
-  if (path.empty()) return table;
-  std::stringstream text(readTextFile(path));
-  std::string line, field_text;
-  std::getline(text, line);
-  std::vector<std::string> header;
-  for (std::stringstream row(line); std::getline(row, field_text, ',');) header.push_back(field_text);
-  auto column = [&](const std::string& name) {
-    const auto at = std::find(header.begin(), header.end(), name);
-    if (at == header.end()) throw Error(fmt::format("{}:1: no '{}' column", path, name));
-    return static_cast<std::size_t>(at - header.begin());
-  };
-  const std::size_t file = column("file"), fps = column("recorded_fps"), first = column("first_usable_frame");
-  int number = 1;
-  while (std::getline(text, line)) {
-    ++number;
-    std::vector<std::string> fields;
-    for (std::stringstream row(line); std::getline(row, field_text, ',');) fields.push_back(field_text);
-    if (fields.size() <= std::max({file, fps, first})) throw fileError(path, number, "too few columns");
-    try {
-      table[std::filesystem::path(fields[file]).stem().string()] = {std::stod(fields[fps]), std::stoi(fields[first])};
-    } catch (const std::exception&) {
-      throw fileError(path, number, "recorded_fps and first_usable_frame must be numbers");
-    }
-  }
-  return table;
-}
 
 struct LearnCli {
   std::vector<std::string> files;
@@ -73,20 +35,20 @@ struct LearnCli {
 };
 
 // Retargets one take at the tracking rate and returns its feature rows.
-Eigen::MatrixXd takeFeatures(const std::string& file, const LearnCli& cli, const std::map<std::string, TakeInfo>& table) {
-  const auto info = table.find(std::filesystem::path(file).stem().string());
+Eigen::MatrixXd takeFeatures(const std::string& file, const LearnCli& cli, const body::TakeTable& table) {
+  const std::optional<body::TakeTable::Entry> info = table.find(file);
   body::BvhReadOptions read;
-  if (info != table.end() && info->second.fps) read.frame_time = 1.0 / *info->second.fps;
+  if (info && info->fps) read.frame_time = 1.0 / *info->fps;
   const body::BvhMotion motion = body::readBvh(file, read);
   body::RetargetOptions options;
   options.fps = cli.fps;
-  options.start_frame = info != table.end() && info->second.first_frame ? *info->second.first_frame : cli.start;
+  options.start_frame = info && info->first_frame ? *info->first_frame : cli.start;
   const body::Retargeted take = body::retarget(motion, body::BodyModel::builtin(), options);
   return motion::featuresFromPoses(take.subject, take.poses);
 }
 
 std::vector<Eigen::MatrixXd> allFeatures(const LearnCli& cli) {
-  const auto table = readFpsTable(cli.fps_table);
+  const body::TakeTable table = cli.fps_table.empty() ? body::TakeTable() : body::TakeTable::read(cli.fps_table);
   std::vector<Eigen::MatrixXd> takes;
   Progress progress("retarget", static_cast<long long>(cli.files.size()));
   for (const auto& file : cli.files) {

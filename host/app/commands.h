@@ -22,8 +22,11 @@ gpu::Backend openBackend(const GlobalOptions& options);
 void addDevicesCommand(CLI::App& app, const GlobalOptions& options);
 void addDemoCommand(CLI::App& app, const GlobalOptions& options);
 void addBenchCommand(CLI::App& app, const GlobalOptions& options);
+void addBenchRenderCommand(CLI::App& bench, const GlobalOptions& options);  // under `bench`
 void addBvhCommand(CLI::App& app, const GlobalOptions& options);
 void addLearnCommand(CLI::App& app, const GlobalOptions& options);
 void addSynthCommand(CLI::App& app, const GlobalOptions& options);
+void addChoreoCommand(CLI::App& app, const GlobalOptions& options);
+void addRenderCommand(CLI::App& app, const GlobalOptions& options);
 
 }  // namespace pirouette::app

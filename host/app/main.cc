@@ -46,6 +46,8 @@ int run(int argc, char** argv) {
   addBvhCommand(app, options);
   addLearnCommand(app, options);
   addSynthCommand(app, options);
+  addChoreoCommand(app, options);
+  addRenderCommand(app, options);
 
   try {
     app.parse(argc, argv);
