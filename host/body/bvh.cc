@@ -325,7 +325,7 @@ std::string formatBvh(const BvhMotion& motion) {
   }
   std::string out = "HIERARCHY\n";
   formatJoint(motion, children, 0, 0, out);
-  out += fmt::format("MOTION\nFrames: {}\nFrame Time: {:.6f}\n", motion.frameCount(), motion.frame_time);
+  out += fmt::format("MOTION\nFrames: {}\nFrame Time: {:.8f}\n", motion.frameCount(), motion.frame_time);
   for (int f = 0; f < motion.frameCount(); ++f) {
     const auto values = motion.frame(f);
     for (std::size_t c = 0; c < values.size(); ++c) out += fmt::format("{}{:.6f}", c == 0 ? "" : " ", values[c]);

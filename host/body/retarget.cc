@@ -270,7 +270,8 @@ Retargeted retarget(const BvhMotion& motion, const BodyModel& model, const Retar
   const ColdFitter cold_fitter(out.subject, map, out.points);
   const int start = std::clamp(options.start_frame, 0, motion.frameCount() - 1);
   const double last = motion.frameCount() - 1 - start;  // in source frames
-  const int frames = static_cast<int>(std::floor(last / source_fps * out.fps + 1e-9)) + 1;
+  // A thousandth of a frame of slack: Frame Time is printed rounded (1/30 s as 0.033333).
+  const int frames = static_cast<int>(std::floor(last / source_fps * out.fps + 1e-3)) + 1;
   Eigen::VectorXd pose, r_previous;
   for (int k = 0; k < frames; ++k) {
     const double u = start + k * source_fps / out.fps;

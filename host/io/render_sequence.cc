@@ -157,12 +157,15 @@ cv::Mat contactSheet(const fs::path& root, const Performance& performance, const
         const double sx = double(tile_w) / camera.width, sy = double(tile_h) / camera.height;
         return p ? cv::Point(static_cast<int>(std::lround(p->x() * sx)), static_cast<int>(std::lround(p->y() * sy))) : cv::Point(-1, -1);
       };
+      // The ground-truth skeleton, half transparent so the subject stays visible under it.
+      cv::Mat skeleton = tile.clone();
       for (std::size_t s = 0; s < segments.size(); ++s) {
         const cv::Point from = pixel(frames_fk[s].joint);
         const bool leaf = std::none_of(segments.begin(), segments.end(), [&](const body::Segment& other) { return other.parent == int(s); });
-        if (leaf) cv::line(tile, from, pixel(frames_fk[s].end), cv::Scalar(0, 255, 0), 1, cv::LINE_AA);
-        if (segments[s].parent >= 0) cv::line(tile, from, pixel(frames_fk[segments[s].parent].joint), cv::Scalar(0, 255, 0), 1, cv::LINE_AA);
+        if (leaf) cv::line(skeleton, from, pixel(frames_fk[s].end), cv::Scalar(0, 255, 0), 1, cv::LINE_AA);
+        if (segments[s].parent >= 0) cv::line(skeleton, from, pixel(frames_fk[segments[s].parent].joint), cv::Scalar(0, 255, 0), 1, cv::LINE_AA);
       }
+      cv::addWeighted(tile, 0.5, skeleton, 0.5, 0.0, tile);
       cv::putText(tile, fmt::format("{} frame {}", camera.name, shown[row]), {4, 14}, cv::FONT_HERSHEY_SIMPLEX, 0.4,
                   cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
       tile.copyTo(sheet(cv::Rect(static_cast<int>(col) * tile_w, static_cast<int>(row) * tile_h, tile_w, tile_h)));

@@ -136,5 +136,50 @@ TEST(CliBvh, MalformedInputFailsWithFileLineAndWritesNothing) {
   std::filesystem::remove_all(dir);
 }
 
+TEST(CliRender, RendersASequenceAndEndsWithASummary) {
+  const auto dir = std::filesystem::temp_directory_path() / ("pirouette_render_cli_" + std::to_string(::getpid()));
+  std::filesystem::remove_all(dir);
+  const auto seq = dir / "seq";
+  const auto result = runCli("render --motion " + kTestData + "cmu_motionbuilder_by_hand.bvh -o " + seq.string() +
+                             " --size 96x72 --cameras 2 --background-frames 2 --fps 60");
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  EXPECT_NE(result.out.find("render frames="), std::string::npos) << result.out;
+  EXPECT_NE(result.out.find(" cameras=2 size=96x72 "), std::string::npos) << result.out;
+  for (const char* file : {"intri.yml", "extri.yml", "meta.json", "preview.png", "groundtruth/joints3d.csv",
+                           "images/c0/000000.png", "background/c1/000001.png", "groundtruth/masks/c1/000000.png"})
+    EXPECT_TRUE(std::filesystem::exists(seq / file)) << file;
+  // A second run into the same folder is refused, and leaves it as it was.
+  const auto again = runCli("render --motion " + kTestData + "cmu_motionbuilder_by_hand.bvh -o " + seq.string());
+  EXPECT_EQ(again.exit_code, 1);
+  EXPECT_NE(again.err.find("exists and is not empty (use --force"), std::string::npos) << again.err;
+  EXPECT_TRUE(std::filesystem::exists(seq / "meta.json"));
+  std::filesystem::remove_all(dir);
+}
+
+TEST(CliRender, BadInputsAreClearErrors) {
+  const auto dir = std::filesystem::temp_directory_path() / ("pirouette_render_bad_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  const std::string motion = " --motion " + kTestData + "cmu_motionbuilder_by_hand.bvh -o " + (dir / "seq").string();
+  std::ofstream(dir / "bad.bvh") << "HIERARCHY\nROOT hip\n{\nOFFSET 0 0 zero\n";
+  std::ofstream(dir / "empty.rig") << "pirouette-rig 1\nsize 320 240\n";
+  const std::pair<std::string, std::string> cases[] = {
+      {"render --motion " + (dir / "bad.bvh").string() + " -o " + (dir / "seq").string(), "bad.bvh:4:"},
+      {"render" + motion + " --rig " + (dir / "empty.rig").string(), "the rig has no cameras"},
+      {"render" + motion + " --size 0x0", "image size 0x0"},
+      {"render" + motion + " --size 40000x30000", "image size 40000x30000"},
+      {"render" + motion + " --size big", "expected WIDTHxHEIGHT"},
+      {"render" + motion + " --frames 9:3", "expected A:B"},
+      {"render" + motion + " --rig nowhere", "no rig 'nowhere'"},
+  };
+  for (const auto& [args, message] : cases) {
+    const auto result = runCli(args);
+    EXPECT_EQ(result.exit_code, 1) << args << "\n" << result.err;
+    EXPECT_NE(result.err.find(message), std::string::npos) << args << "\n" << result.err;
+    EXPECT_EQ(lineCount(result.err), 1) << result.err;
+  }
+  EXPECT_FALSE(std::filesystem::exists(dir / "seq"));
+  std::filesystem::remove_all(dir);
+}
+
 }  // namespace
 }  // namespace pirouette
