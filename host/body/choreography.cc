@@ -25,8 +25,8 @@ constexpr int kLeft = 0, kBack = 1, kLift = 2, kTurn = 3, kPitch = 4, kRoll = 5;
 constexpr std::array<std::string_view, 10> kTrainingPhrases = {
     "plie", "tendu", "port_de_bras", "arabesque", "pirouette", "jump", "walk", "turn", "reach", "wave"};
 constexpr std::string_view kTestPhrase = "test";
-// The test take's variation; no seed is involved in training's choice of the test phrase
-// (it never contains it), so any fixed value would do.
+// The seed of the test take's one variation. Training never dances the test phrase, so no
+// training seed meets it; the value itself is arbitrary.
 constexpr std::uint64_t kTestVariationSeed = 0x7e57;
 
 // Where every phrase starts unless its `stance` says otherwise: arms low and a little away from
@@ -198,10 +198,10 @@ Phrase builtinPhrase(std::string_view name) {
 
 // --- interpolation --------------------------------------------------------------------------
 
-// Monotone cubic Hermite interpolation of keyed vectors, entry by entry (Fritsch–Carlson
-// tangents as in PCHIP): C¹, through every key, and within the two keys' values on every
-// segment, so nothing overshoots — a repeated key is a hold, and angles keep to bounds the
-// keys keep to. It starts and ends at rest.
+// Monotone cubic Hermite interpolation of keyed vectors, entry by entry (PCHIP: Fritsch–Carlson
+// monotonicity, weighted harmonic-mean tangents): C¹, through every key, and within the two
+// keys' values on every segment, so nothing overshoots — a repeated key is a hold, and angles
+// keep to bounds the keys keep to. It starts and ends at rest.
 class MonotoneSpline {
  public:
   MonotoneSpline(std::vector<double> times, std::vector<Eigen::VectorXd> values)
@@ -486,6 +486,7 @@ Take generateTake(const BodyModel& model, std::span<const Phrase> phrases, doubl
                   std::optional<double> seconds) {
   if (phrases.empty()) throw Error("a take needs at least one phrase");
   if (!(fps > 0)) throw Error(fmt::format("frame rate {} is not positive", fps));
+  if (seconds && !(*seconds > 0)) throw Error(fmt::format("take length {} s is not positive", *seconds));
   Take take;
   take.fps = fps;
   Timeline timeline;
@@ -535,7 +536,7 @@ std::vector<TakeInfo> listTakes(const TakeOptions& options) {
                    fmt::format("all {} phrases in random rounds, each varied in tempo, amplitude, side and path",
                                builtinPhrases().size()),
                    makeTake("training", options).seconds()});
-  takes.push_back({"test", builtinTestPhrase().about + " (never in training; one fixed variation, whatever the seed)",
+  takes.push_back({"test", builtinTestPhrase().about + " (not in training; fixed, whatever the seed)",
                    makeTake("test", options).seconds()});
   return takes;
 }

@@ -15,8 +15,8 @@
 // root.roll (degrees, inside the model's bounds; pitch and roll within ±60), or the root's
 // motion since the phrase began, in the frame the dancer faced then: travel.forward and
 // travel.left (m, within ±3), turn (degrees, + = to the dancer's left, counter-clockwise seen
-// from above) and lift (m above floor contact, 0–1). An entry a key leaves out is the stance's,
-// except travel and turn, which stay where the keys before left them.
+// from above; within ±1080) and lift (m above floor contact, 0–1). An entry a key leaves out is
+// the stance's, except travel and turn, which stay where the keys before left them.
 //
 // Signs on the default body model (the dancer faces −Y with the left side along +X; every one
 // is checked by forward kinematics in tests/body/choreography_test.cc):

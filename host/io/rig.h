@@ -9,6 +9,7 @@
 #include <Eigen/Core>
 
 #include "vision/camera.h"
+#include "vision/capture_volume.h"
 
 namespace pirouette::io {
 
@@ -32,10 +33,7 @@ struct Rig {
   static std::vector<std::string> builtinNames();
 };
 
-// An axis-aligned box in the world (m).
-struct CaptureVolume {
-  Eigen::Vector3d min = Eigen::Vector3d::Zero(), max = Eigen::Vector3d::Zero();
-};
+using vision::CaptureVolume;
 
 // The rig's first `count` cameras placed around `volume` (its footprint grown to the rig's
 // minimum area), each at the smallest distance from the centre that keeps every corner of the
