@@ -23,7 +23,8 @@ find_package(nlohmann_json 3 REQUIRED)
 find_package(fmt REQUIRED)
 find_package(spdlog REQUIRED)
 find_package(Vulkan REQUIRED COMPONENTS glslangValidator)
-find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d)
+find_package(OpenCV 4 REQUIRED COMPONENTS core imgproc imgcodecs calib3d videoio)
+find_package(tomlplusplus 3 REQUIRED)
 
 add_compile_options(-Wall -Wextra -Wpedantic)
 
@@ -66,17 +67,20 @@ target_compile_definitions(pirouette_core PUBLIC PIROUETTE_VERSION="${PROJECT_VE
 
 # --- pirouette_vision: cameras, calibration and the synthetic studio (OpenCV, no Vulkan) ---
 add_library(pirouette_vision STATIC
+  host/vision/background.cc
   host/vision/camera.cc
   host/io/rig.cc
   host/io/render_sequence.cc
+  host/io/sequence.cc
   host/io/studio.cc
 )
-target_link_libraries(pirouette_vision PUBLIC pirouette_core ${OpenCV_LIBS} PRIVATE pirouette_assets nlohmann_json::nlohmann_json)
+target_link_libraries(pirouette_vision PUBLIC pirouette_core ${OpenCV_LIBS} PRIVATE pirouette_assets nlohmann_json::nlohmann_json
+                      tomlplusplus::tomlplusplus)
 target_include_directories(pirouette_vision SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 
 # --- pirouette_compute: the Vulkan layer, the compute passes and their CPU references -------
 pirouette_add_shaders(pirouette_shaders
-  SOURCES shaders/particle_kl.comp
+  SOURCES shaders/particle_kl.comp shaders/carve.comp
   INCLUDE_DIRS "${CMAKE_CURRENT_SOURCE_DIR}")
 
 add_library(pirouette_compute STATIC
@@ -87,12 +91,16 @@ add_library(pirouette_compute STATIC
   host/gpu/context.cc
   host/gpu/devices.cc
   host/gpu/instance.cc
+  pipelines/carve/carve.cc
+  pipelines/carve/carve_cpu.cc
+  pipelines/carve/carve_vulkan.cc
+  pipelines/carve/observe.cc
   pipelines/particle_kl/particle_kl.cc
   pipelines/particle_kl/particle_kl_cpu.cc
   pipelines/particle_kl/particle_kl_vulkan.cc
   pipelines/particle_kl/random_batch.cc
 )
-target_link_libraries(pirouette_compute PUBLIC pirouette_core PRIVATE pirouette_shaders Vulkan::Headers ${CMAKE_DL_LIBS})
+target_link_libraries(pirouette_compute PUBLIC pirouette_core pirouette_vision PRIVATE pirouette_shaders Vulkan::Headers ${CMAKE_DL_LIBS})
 # The loader is opened at run time (dlopen), so a machine without Vulkan still runs the CPU path.
 target_compile_definitions(pirouette_compute PRIVATE VULKAN_HPP_ENABLE_DYNAMIC_LOADER_TOOL=0
                                                      VULKAN_HPP_NO_SPACESHIP_OPERATOR)
@@ -106,6 +114,7 @@ add_executable(pirouette
   host/app/cmd_bvh.cc
   host/app/cmd_choreo.cc
   host/app/cmd_render.cc
+  host/app/cmd_hull.cc
   host/app/cmd_learn.cc
   host/app/cmd_synth.cc
   host/app/cmd_demo.cc

@@ -8,10 +8,12 @@ add_executable(pirouette_tests
   body/retarget_test.cc
   core/gaussian_test.cc
   io/studio_test.cc
+  io/sequence_test.cc
   gpu/context_test.cc
   motion/mixture_test.cc
   motion/motion_model_test.cc
   motion/vlmm_test.cc
+  pipelines/carve_test.cc
   pipelines/particle_kl_test.cc
   vision/camera_test.cc
   cli/cli_test.cc

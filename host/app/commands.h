@@ -28,5 +28,7 @@ void addLearnCommand(CLI::App& app, const GlobalOptions& options);
 void addSynthCommand(CLI::App& app, const GlobalOptions& options);
 void addChoreoCommand(CLI::App& app, const GlobalOptions& options);
 void addRenderCommand(CLI::App& app, const GlobalOptions& options);
+void addHullCommand(CLI::App& app, const GlobalOptions& options);
+void addBenchHullCommand(CLI::App& bench, const GlobalOptions& options);  // under `bench`
 
 }  // namespace pirouette::app

@@ -48,6 +48,7 @@ int run(int argc, char** argv) {
   addSynthCommand(app, options);
   addChoreoCommand(app, options);
   addRenderCommand(app, options);
+  addHullCommand(app, options);
 
   try {
     app.parse(argc, argv);

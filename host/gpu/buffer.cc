@@ -11,7 +11,7 @@ vk::DeviceSize allocationSize(vk::DeviceSize bytes) { return std::max<vk::Device
 vk::raii::Buffer makeBuffer(const Context& context, vk::DeviceSize bytes) {
   const vk::BufferCreateInfo info({}, allocationSize(bytes),
                                   vk::BufferUsageFlagBits::eStorageBuffer | vk::BufferUsageFlagBits::eTransferSrc |
-                                      vk::BufferUsageFlagBits::eTransferDst,
+                                      vk::BufferUsageFlagBits::eTransferDst | vk::BufferUsageFlagBits::eIndirectBuffer,
                                   vk::SharingMode::eExclusive);
   return vk::raii::Buffer(context.device(), info);
 }

@@ -55,8 +55,7 @@ void CommandBatch::endStage() {
   }
 }
 
-void CommandBatch::dispatch(const ComputePipeline& pipeline, std::span<const std::byte> push_constants,
-                            uint32_t groups_x, uint32_t groups_y, uint32_t groups_z) {
+void CommandBatch::bind(const ComputePipeline& pipeline, std::span<const std::byte> push_constants) {
   if (push_constants.size() != pipeline.spec().push_constant_bytes) {
     throw Error(pipeline.spec().shader + ": push constants of the wrong size");
   }
@@ -66,7 +65,27 @@ void CommandBatch::dispatch(const ComputePipeline& pipeline, std::span<const std
   if (!push_constants.empty()) {
     commands_.pushConstants<std::byte>(pipeline.layout(), vk::ShaderStageFlagBits::eCompute, 0, push_constants);
   }
+}
+
+void CommandBatch::dispatch(const ComputePipeline& pipeline, std::span<const std::byte> push_constants,
+                            uint32_t groups_x, uint32_t groups_y, uint32_t groups_z) {
+  bind(pipeline, push_constants);
   if (groups_x > 0 && groups_y > 0 && groups_z > 0) commands_.dispatch(groups_x, groups_y, groups_z);
+}
+
+void CommandBatch::dispatchIndirect(const ComputePipeline& pipeline, std::span<const std::byte> push_constants,
+                                    const Buffer& indirect, vk::DeviceSize offset) {
+  bind(pipeline, push_constants);
+  commands_.dispatchIndirect(indirect.handle(), offset);
+}
+
+void CommandBatch::barrier() {
+  const vk::MemoryBarrier barrier(vk::AccessFlagBits::eShaderWrite,
+                                  vk::AccessFlagBits::eShaderRead | vk::AccessFlagBits::eShaderWrite |
+                                      vk::AccessFlagBits::eIndirectCommandRead);
+  commands_.pipelineBarrier(vk::PipelineStageFlagBits::eComputeShader,
+                            vk::PipelineStageFlagBits::eComputeShader | vk::PipelineStageFlagBits::eDrawIndirect, {}, barrier,
+                            nullptr, nullptr);
 }
 
 void CommandBatch::submitAndWait() {

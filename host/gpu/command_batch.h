@@ -23,6 +23,11 @@ class CommandBatch {
   void endStage();
   void dispatch(const ComputePipeline& pipeline, std::span<const std::byte> push_constants, uint32_t groups_x,
                 uint32_t groups_y = 1, uint32_t groups_z = 1);
+  // The next level of a chain reads its size from `indirect` (three uints at `offset`).
+  void dispatchIndirect(const ComputePipeline& pipeline, std::span<const std::byte> push_constants, const Buffer& indirect,
+                        vk::DeviceSize offset);
+  // Makes the shader writes recorded so far visible to later dispatches, indirect sizes too.
+  void barrier();
   // Ends recording, submits, waits; shader writes are then visible to the host.
   void submitAndWait();
 
@@ -35,6 +40,8 @@ class CommandBatch {
   }
 
  private:
+  void bind(const ComputePipeline& pipeline, std::span<const std::byte> push_constants);
+
   const Context& context_;
   vk::raii::CommandPool pool_;
   vk::raii::CommandBuffer commands_;

@@ -178,6 +178,20 @@ bool intersectCapsule(const PlacedCapsule& capsule, const Eigen::Vector3f& origi
   return true;
 }
 
+float capsuleDistance(const PlacedCapsule& capsule, const Eigen::Vector3f& point) {
+  // The round cone's exact distance (after Quílez), in the frame where it is round.
+  const Eigen::Vector3f p = capsule.to_local * (point - capsule.a);
+  const Eigen::Vector3f ba = capsule.to_local * (capsule.b - capsule.a);
+  const float r1 = capsule.radius_a, r2 = capsule.radius_b;
+  const float l2 = ba.squaredNorm(), rr = r1 - r2, a2 = l2 - rr * rr, il2 = 1.0f / l2;
+  const float y = p.dot(ba), z = y - l2;
+  const float x2 = (p * l2 - ba * y).squaredNorm(), y2 = y * y * l2, z2 = z * z * l2;
+  const float k = (rr > 0 ? 1.0f : (rr < 0 ? -1.0f : 0.0f)) * rr * rr * x2;
+  if ((z > 0 ? 1.0f : -1.0f) * a2 * z2 > k) return std::sqrt(x2 + z2) * il2 - r2;
+  if ((y > 0 ? 1.0f : -1.0f) * a2 * y2 < k) return std::sqrt(x2 + y2) * il2 - r1;
+  return (std::sqrt(x2 * a2 * il2) + y * rr) * il2 - r1;
+}
+
 namespace {
 
 // The subject's size relative to the default model: trunk and leg bone lengths.
@@ -235,9 +249,22 @@ void Studio::buildRoom() {
   room_hi_ = hi + Eigen::Vector2f::Constant(1.5f);
   room_height_ = std::max(3.2f, top + 0.8f);
   Rng rng(hashOf(options_.seed, 0x500d));
+  // Clutter is drawn at random, but never in the subject's own colours: camouflage would be
+  // a test condition of its own, not an accident of the seed.
   auto colour = [&](float lo_value, float hi_value) {
-    return Eigen::Vector3f(static_cast<float>(rng.uniform(lo_value, hi_value)), static_cast<float>(rng.uniform(lo_value, hi_value)),
-                           static_cast<float>(rng.uniform(lo_value, hi_value)));
+    Eigen::Vector3f drawn;
+    for (int attempt = 0; attempt < 100; ++attempt) {
+      drawn = Eigen::Vector3f(static_cast<float>(rng.uniform(lo_value, hi_value)), static_cast<float>(rng.uniform(lo_value, hi_value)),
+                              static_cast<float>(rng.uniform(lo_value, hi_value)));
+      // Alike: near the line through a material's colour (any scale a shadow or a lit side
+      // could give it), which is what the shadow-tolerant foreground test cannot tell apart.
+      const bool like_the_subject = std::any_of(surface_.materials.begin(), surface_.materials.end(), [&](const Material& m) {
+        const float scale = drawn.dot(m.albedo) / std::max(m.albedo.squaredNorm(), 1e-6f);
+        return scale > 0.3f && scale < 3.0f && (drawn - scale * m.albedo).norm() < 0.12f;
+      });
+      if (!like_the_subject) break;
+    }
+    return drawn;
   };
   for (int wall = 0; wall < 4; ++wall) {
     wall_colours_.push_back(colour(0.45f, 0.85f));
@@ -258,7 +285,7 @@ void Studio::buildRoom() {
       box.hi[axis] = std::max(wall_at, wall_at + inward * depth);
       box.lo.z() = 0;
       box.hi.z() = height;
-      box.colour = colour(0.1f, 0.9f);
+      box.colour = colour(0.2f, 0.9f);
       boxes_.push_back(box);
       cursor += width + static_cast<float>(rng.uniform(0.0, 1.2));
     }
@@ -323,13 +350,13 @@ Eigen::Vector3f Studio::roomColour(const Eigen::Vector3f& origin, const Eigen::V
     const Eigen::Vector3f p = origin + t_exit * ray;
     normal = Eigen::Vector3f::Zero();
     normal[exit_axis] = ray[exit_axis] > 0 ? -1.0f : 1.0f;
-    if (exit_axis == 2 && ray.z() < 0) {  // floor: 60 cm tiles with grout and mottling
+    if (exit_axis == 2 && ray.z() < 0) {  // floor: 60 cm grey-green tiles (not skin-like), grout, mottling
       floor = true;
       const float u = p.x() / 0.6f, v = p.y() / 0.6f;
       const bool grout = std::abs(u - std::round(u)) < 0.02f || std::abs(v - std::round(v)) < 0.02f;
       const bool dark_tile = (static_cast<int>(std::floor(u)) + static_cast<int>(std::floor(v))) & 1;
       albedo = grout ? Eigen::Vector3f(0.3f, 0.3f, 0.3f)
-                     : (dark_tile ? Eigen::Vector3f(0.50f, 0.44f, 0.38f) : Eigen::Vector3f(0.62f, 0.56f, 0.48f));
+                     : (dark_tile ? Eigen::Vector3f(0.40f, 0.46f, 0.44f) : Eigen::Vector3f(0.52f, 0.58f, 0.55f));
       albedo *= 0.88f + 0.24f * valueNoise(3 * p.x(), 3 * p.y(), options_.seed ^ 0xf1);
     } else if (exit_axis == 2) {
       albedo = Eigen::Vector3f(0.85f, 0.85f, 0.82f);

@@ -60,6 +60,10 @@ struct RayHit {
 bool intersectCapsule(const PlacedCapsule& capsule, const Eigen::Vector3f& origin, const Eigen::Vector3f& direction,
                       RayHit& hit);
 
+// Signed distance from p to the capsule's surface, negative inside (in the capsule's scaled
+// frame: metres along its width, depth scaled by its ratio). For inside/outside questions.
+float capsuleDistance(const PlacedCapsule& capsule, const Eigen::Vector3f& p);
+
 struct Lighting {
   Eigen::Vector3f to_key = Eigen::Vector3f(0.35f, -0.45f, 0.82f).normalized();  // towards the key light
   float key = 0.72f;

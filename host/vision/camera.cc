@@ -1,5 +1,6 @@
 #include "vision/camera.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include <fmt/format.h>
@@ -69,6 +70,35 @@ Camera lookAtCamera(std::string name, const Eigen::Vector3d& eye, const Eigen::V
   const double focal = 0.5 * width / std::tan(0.5 * horizontal_fov_rad);
   camera.K << focal, 0, 0.5 * width, 0, focal, 0.5 * height, 0, 0, 1;
   return camera;
+}
+
+CaptureVolume jointlySeenVolume(const std::vector<Camera>& cameras, double top) {
+  if (cameras.empty()) throw Error("no cameras");
+  Eigen::Vector2d lo = Eigen::Vector2d::Constant(1e300), hi = -lo;
+  for (const Camera& camera : cameras) lo = lo.cwiseMin(camera.centre().head<2>()), hi = hi.cwiseMax(camera.centre().head<2>());
+  // Sample the floor between the cameras on a 5 cm grid (at most 400 × 400 points).
+  const double step = std::max(0.05, (hi - lo).maxCoeff() / 400);
+  CaptureVolume volume{{1e300, 1e300, 0.0}, {-1e300, -1e300, top}};
+  bool any = false;
+  for (double x = lo.x(); x <= hi.x(); x += step)
+    for (double y = lo.y(); y <= hi.y(); y += step) {
+      const bool seen = std::all_of(cameras.begin(), cameras.end(), [&](const Camera& camera) {
+        // The floor and a point at hip height: cameras that look down see the top of the
+        // volume only near its middle, so the top would make the common area too small.
+        for (const double z : {0.0, std::min(1.0, top)}) {
+          const auto pixel = camera.project({x, y, z});
+          if (!pixel || pixel->x() < 0 || pixel->y() < 0 || pixel->x() > camera.width - 1 || pixel->y() > camera.height - 1)
+            return false;
+        }
+        return true;
+      });
+      if (!seen) continue;
+      any = true;
+      volume.min.head<2>() = volume.min.head<2>().cwiseMin(Eigen::Vector2d(x, y));
+      volume.max.head<2>() = volume.max.head<2>().cwiseMax(Eigen::Vector2d(x, y));
+    }
+  if (!any) throw Error(fmt::format("the {} cameras see no floor in common up to {} m", cameras.size(), top));
+  return volume;
 }
 
 void writeCalibration(const std::filesystem::path& dir, const std::vector<Camera>& cameras) {

@@ -12,6 +12,8 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
+#include "vision/capture_volume.h"
+
 namespace pirouette::vision {
 
 struct Camera {
@@ -37,6 +39,11 @@ struct Camera {
 // field of view. Throws Error for degenerate placements (eye == target, looking straight down).
 Camera lookAtCamera(std::string name, const Eigen::Vector3d& eye, const Eigen::Vector3d& target, int width, int height,
                     double horizontal_fov_rad);
+
+// Where a sequence without a stated capture volume is captured (DESIGN §4): the floor area
+// every camera sees, at the floor and 1 m above it, from the floor to `top`. Throws Error when the cameras
+// see no floor in common.
+CaptureVolume jointlySeenVolume(const std::vector<Camera>& cameras, double top = 2.5);
 
 // EasyMocap calibration: dir/intri.yml (names, K_<cam>, dist_<cam>, W_<cam>, H_<cam>) and
 // dir/extri.yml (names, R_<cam> Rodrigues, Rot_<cam>, T_<cam>).

@@ -80,6 +80,23 @@ TEST(Studio, CapsuleIntersectionMatchesRayMarchingTheUnionOfSpheres) {
   EXPECT_GT(hits, 100);  // most rays hit: the test is not vacuous
 }
 
+TEST(Studio, CapsuleDistanceHasTheSignOfTheUnionOfSpheres) {
+  PIROUETTE_FRESH_SEED(seed);
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<float> u(-1.0f, 1.0f), radius(0.03f, 0.2f);
+  for (int trial = 0; trial < 100; ++trial) {
+    const Eigen::Vector3f a(0.3f * u(rng), 0.3f * u(rng), 0.3f * u(rng)), b(0.4f * u(rng), 0.4f * u(rng), 0.4f * u(rng));
+    const float ra = radius(rng), rb = radius(rng);
+    const PlacedCapsule capsule = roundCapsule(a, b, ra, rb);
+    for (int i = 0; i < 50; ++i) {
+      const Eigen::Vector3f p(0.6f * u(rng), 0.6f * u(rng), 0.6f * u(rng));
+      const float distance = capsuleDistance(capsule, p);
+      if (std::abs(distance) < 2e-3f) continue;  // too close to the surface for the sampled truth
+      EXPECT_EQ(distance < 0, insideRoundCone(p, a, b, ra, rb)) << "distance " << distance;
+    }
+  }
+}
+
 TEST(Studio, FlattenedCapsulesScaleTheirDepth) {
   PlacedCapsule capsule = roundCapsule({0, 0, 0}, {1, 0, 0}, 0.2f, 0.2f);
   capsule.to_local.row(2) /= 0.5f;  // depth (here z) half the width

@@ -47,6 +47,30 @@ template <typename T, typename U>
              static_cast<double>(actual[first]), worst_excess);
 }
 
+// Two lists of keyed results sorted by key (voxels by cell): keys found in only one list may
+// be at most `max_unmatched` × the reference's size (classification ties), and the values of
+// the keys in both must pass `same`.
+template <typename T, typename Key, typename Same>
+::testing::AssertionResult matchesReferenceSet(std::span<const T> reference, std::span<const T> actual, Key key, Same same,
+                                               double max_unmatched) {
+  std::size_t i = 0, j = 0, unmatched = 0, mismatched = 0;
+  while (i < reference.size() || j < actual.size()) {
+    if (j == actual.size() || (i < reference.size() && key(reference[i]) < key(actual[j]))) {
+      ++unmatched, ++i;
+    } else if (i == reference.size() || key(actual[j]) < key(reference[i])) {
+      ++unmatched, ++j;
+    } else {
+      mismatched += !same(reference[i], actual[j]);
+      ++i, ++j;
+    }
+  }
+  const double allowed = max_unmatched * static_cast<double>(reference.size());
+  if (static_cast<double>(unmatched) <= allowed && mismatched == 0) return ::testing::AssertionSuccess();
+  return ::testing::AssertionFailure() << fmt::format(
+             "reference {} items, actual {}: {} keys in only one of them (allowed {:.1f}), {} common keys with different values",
+             reference.size(), actual.size(), unmatched, allowed, mismatched);
+}
+
 class VulkanTest : public ::testing::Test {
  protected:
   void SetUp() override {

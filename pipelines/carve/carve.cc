@@ -1,0 +1,165 @@
+#include "pipelines/carve/carve.h"
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+
+#include <fmt/format.h>
+
+#include "core/error.h"
+#include "pipelines/carve/carve_cpu.h"
+#include "pipelines/carve/carve_vulkan.h"
+
+namespace pirouette::carve {
+
+CarveGrid CarveGrid::fit(const vision::CaptureVolume& volume, double voxel) {
+  constexpr double kCoarseCell = 0.16;  // m: a limb's width, so level 0 drops the empty room fast
+  if (!(voxel >= 0.002 && voxel <= 0.5)) throw Error(fmt::format("voxel size {} m: expected 0.002..0.5", voxel));
+  const Eigen::Vector3d size = volume.size();
+  if (!(size.minCoeff() > 0)) throw Error("the capture volume is empty");
+  CarveGrid grid;
+  grid.origin = volume.min;
+  grid.voxel = voxel;
+  grid.levels = std::max(0, static_cast<int>(std::ceil(std::log2(kCoarseCell / voxel) - 1e-9)));
+  const double coarse_size = voxel * (1 << grid.levels);
+  for (int axis = 0; axis < 3; ++axis) grid.coarse[axis] = static_cast<int>(std::ceil(size[axis] / coarse_size - 1e-9));
+  const int finest = grid.coarse.maxCoeff() << grid.levels;
+  if (finest > static_cast<int>(CARVE_AXIS_MASK) + 1)
+    throw Error(fmt::format("a {:.2f} x {:.2f} x {:.2f} m volume at {} m voxels needs {} voxels along an axis (at most {})", size.x(),
+                            size.y(), size.z(), voxel, finest, CARVE_AXIS_MASK + 1));
+  return grid;
+}
+
+Eigen::Vector3d CarveGrid::centre(std::uint32_t cell) const {
+  const Eigen::Vector3d index(cell & CARVE_AXIS_MASK, (cell >> CARVE_AXIS_BITS) & CARVE_AXIS_MASK,
+                              (cell >> (2 * CARVE_AXIS_BITS)) & CARVE_AXIS_MASK);
+  return origin + (index.array() + 0.5).matrix() * voxel;
+}
+
+namespace {
+
+CarveCamera packCamera(const vision::Camera& camera, std::uint32_t first_pixel) {
+  CarveCamera packed{};
+  const auto f = [](double v) { return static_cast<float>(v); };
+  packed.focal_centre = {f(camera.K(0, 0)), f(camera.K(1, 1)), f(camera.K(0, 2)), f(camera.K(1, 2))};
+  packed.distortion = {f(camera.distortion[0]), f(camera.distortion[1]), f(camera.distortion[2]), f(camera.distortion[3])};
+  packed.row0 = {f(camera.R(0, 0)), f(camera.R(0, 1)), f(camera.R(0, 2)), f(camera.t.x())};
+  packed.row1 = {f(camera.R(1, 0)), f(camera.R(1, 1)), f(camera.R(1, 2)), f(camera.t.y())};
+  packed.row2 = {f(camera.R(2, 0)), f(camera.R(2, 1)), f(camera.R(2, 2)), f(camera.t.z())};
+  packed.extra = {f(camera.distortion[4]), 0, 0, 0};
+  packed.image = {first_pixel, static_cast<std::uint32_t>(camera.width), static_cast<std::uint32_t>(camera.height), 0};
+  return packed;
+}
+
+}  // namespace
+
+void VoxelCarver::configure(const std::vector<vision::Camera>& cameras, const CarveGrid& grid,
+                            const std::vector<vision::BackgroundModel>* backgrounds) {
+  if (cameras.empty()) throw Error("carve: no cameras");
+  if (backgrounds && backgrounds->size() != cameras.size())
+    throw Error(fmt::format("carve: {} background models for {} cameras", backgrounds->size(), cameras.size()));
+  camera_models_ = cameras;
+  cameras_.clear();
+  background_.clear();
+  std::uint32_t first_pixel = 0;
+  for (std::size_t c = 0; c < cameras.size(); ++c) {
+    const vision::Camera& camera = cameras[c];
+    if (camera.width <= 0 || camera.height <= 0) throw Error(fmt::format("carve: camera {} has no image size", camera.name));
+    cameras_.push_back(packCamera(camera, first_pixel));
+    first_pixel += static_cast<std::uint32_t>(camera.width * camera.height);
+    if (backgrounds) {
+      const vision::BackgroundModel& model = (*backgrounds)[c];
+      if (model.width() != camera.width || model.height() != camera.height)
+        throw Error(fmt::format("carve: camera {} is {}x{} but its background model {}x{}", camera.name, camera.width,
+                                camera.height, model.width(), model.height()));
+      for (const vision::BackgroundPixel& p : model.pixels())
+        background_.push_back({{p.mean[0], p.mean[1], p.mean[2], 0}, {p.inv_sigma[0], p.inv_sigma[1], p.inv_sigma[2], 0}});
+    }
+  }
+  pixels_.assign(first_pixel, 0);
+  params_ = {};
+  params_.origin_voxel = {static_cast<float>(grid.origin.x()), static_cast<float>(grid.origin.y()),
+                          static_cast<float>(grid.origin.z()), static_cast<float>(grid.voxel)};
+  params_.coarse_dims = {static_cast<std::uint32_t>(grid.coarse.x()), static_cast<std::uint32_t>(grid.coarse.y()),
+                         static_cast<std::uint32_t>(grid.coarse.z()), static_cast<std::uint32_t>(grid.levels)};
+  params_.camera_count = static_cast<std::uint32_t>(cameras.size());
+  params_.use_silhouettes = backgrounds ? 0u : 1u;
+  if (backgrounds) {
+    // One set of thresholds for all cameras: the strictest chroma threshold any camera's
+    // training asked for (cameras of one rig share their noise).
+    const vision::ForegroundThresholds& first = backgrounds->front().thresholds();
+    params_.chroma_threshold = first.chroma;
+    for (const auto& model : *backgrounds) params_.chroma_threshold = std::max(params_.chroma_threshold, model.thresholds().chroma);
+    params_.darkest_shadow = first.darkest_shadow;
+    params_.brightest = first.brightest;
+  }
+  params_.max_cells = kMaxCells;
+  params_.max_voxels = kMaxVoxels;
+  static_dirty_ = true;
+}
+
+CarveResult VoxelCarver::carve(std::span<const cv::Mat> images, std::span<const cv::Mat> masks) {
+  if (images.size() != cameras_.size()) throw Error(fmt::format("carve: {} images for {} cameras", images.size(), cameras_.size()));
+  const bool silhouettes = params_.use_silhouettes != 0;
+  if (silhouettes && masks.size() != cameras_.size())
+    throw Error(fmt::format("carve: {} silhouettes for {} cameras", masks.size(), cameras_.size()));
+  for (std::size_t c = 0; c < cameras_.size(); ++c) {
+    const vision::Camera& camera = camera_models_[c];
+    const cv::Mat& image = images[c];
+    if (image.type() != CV_8UC3 || image.cols != camera.width || image.rows != camera.height)
+      throw Error(fmt::format("carve: camera {} expects {}x{} colour images, got {}x{}", camera.name, camera.width,
+                              camera.height, image.cols, image.rows));
+    if (silhouettes && (masks[c].type() != CV_8UC1 || masks[c].size() != image.size()))
+      throw Error(fmt::format("carve: camera {}'s silhouette is not a {}x{} grey image", camera.name, camera.width, camera.height));
+    std::uint32_t* out = pixels_.data() + cameras_[c].image.x;
+    for (int y = 0; y < image.rows; ++y) {
+      const auto* row = image.ptr<cv::Vec3b>(y);
+      const std::uint8_t* mask = silhouettes ? masks[c].ptr<std::uint8_t>(y) : nullptr;
+      for (int x = 0; x < image.cols; ++x) {
+        const std::uint32_t alpha = mask && mask[x] ? 255u : 0u;
+        *out++ = row[x][0] | (row[x][1] << 8) | (row[x][2] << 16) | (alpha << 24);
+      }
+    }
+  }
+  return run();
+}
+
+void VoxelCarver::setInputs(const CarveParams& params, std::vector<CarveCamera> cameras, std::vector<std::uint32_t> pixels,
+                            std::vector<BackgroundStats> background) {
+  params_ = params;
+  cameras_ = std::move(cameras);
+  pixels_ = std::move(pixels);
+  background_ = std::move(background);
+  static_dirty_ = true;
+}
+
+CarveResult VoxelCarver::run() {
+  upload(static_dirty_);
+  static_dirty_ = false;
+  CarveResult result = evaluate();
+  std::sort(result.voxels.begin(), result.voxels.end(), [](const Voxel& a, const Voxel& b) { return a.cell < b.cell; });
+  return result;
+}
+
+std::unique_ptr<VoxelCarver> createVoxelCarver(const gpu::Backend& backend) {
+  if (backend.isVulkan()) return std::make_unique<CarveVulkan>(backend.context());
+  return std::make_unique<CarveCpu>();
+}
+
+void writePly(const std::filesystem::path& path, const CarveGrid& grid, std::span<const Voxel> voxels) {
+  std::ofstream out(path, std::ios::binary);
+  if (!out) throw Error(fmt::format("{}: cannot write", path.string()));
+  out << "ply\nformat binary_little_endian 1.0\ncomment pirouette visual hull, voxel " << grid.voxel << " m, world Z up\n"
+      << "element vertex " << voxels.size() << "\nproperty float x\nproperty float y\nproperty float z\n"
+      << "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n";
+  for (const Voxel& voxel : voxels) {
+    const Eigen::Vector3f p = grid.centre(voxel.cell).cast<float>();
+    const std::uint8_t rgb[3] = {static_cast<std::uint8_t>(voxel.colour & 255), static_cast<std::uint8_t>((voxel.colour >> 8) & 255),
+                                 static_cast<std::uint8_t>((voxel.colour >> 16) & 255)};
+    out.write(reinterpret_cast<const char*>(p.data()), 3 * sizeof(float));
+    out.write(reinterpret_cast<const char*>(rgb), 3);
+  }
+  if (!out) throw Error(fmt::format("{}: write failed", path.string()));
+}
+
+}  // namespace pirouette::carve

@@ -1,0 +1,206 @@
+#include "pipelines/carve/carve_cpu.h"
+
+#include <cmath>
+
+namespace pirouette::carve {
+namespace {
+
+enum class Coverage { kEmpty, kPartial, kFull };
+
+struct Pixel {
+  int x = 0, y = 0;
+  bool inside = false;
+};
+
+// OpenCV's projection (pinhole + k1 k2 p1 p2 k3), the shader's arithmetic.
+bool project(const CarveCamera& c, float px, float py, float pz, float& u, float& v) {
+  const float xc = c.row0.x * px + c.row0.y * py + c.row0.z * pz + c.row0.w;
+  const float yc = c.row1.x * px + c.row1.y * py + c.row1.z * pz + c.row1.w;
+  const float zc = c.row2.x * px + c.row2.y * py + c.row2.z * pz + c.row2.w;
+  if (zc <= 1e-6f) return false;
+  const float x = xc / zc, y = yc / zc;
+  const float r2 = x * x + y * y;
+  const float radial = 1.0f + r2 * (c.distortion.x + r2 * (c.distortion.y + r2 * c.extra.x));
+  const float xd = x * radial + 2.0f * c.distortion.z * x * y + c.distortion.w * (r2 + 2.0f * x * x);
+  const float yd = y * radial + c.distortion.z * (r2 + 2.0f * y * y) + 2.0f * c.distortion.w * x * y;
+  u = c.focal_centre.x * xd + c.focal_centre.z;
+  v = c.focal_centre.y * yd + c.focal_centre.w;
+  return true;
+}
+
+class Reference {
+ public:
+  Reference(const CarveParams& params, const std::vector<CarveCamera>& cameras, const std::vector<std::uint32_t>& pixels,
+            const std::vector<BackgroundStats>& background)
+      : p_(params), cameras_(cameras), pixels_(pixels), background_(background) {}
+
+  CarveResult run() const {
+    CarveResult result;
+    std::vector<std::uint32_t> cells;
+    const std::uint32_t levels = p_.coarse_dims.w;
+    for (std::uint32_t z = 0; z < p_.coarse_dims.z; ++z)
+      for (std::uint32_t y = 0; y < p_.coarse_dims.y; ++y)
+        for (std::uint32_t x = 0; x < p_.coarse_dims.x; ++x) visit(encode(x, y, z), 0, levels, cells, result);
+    for (std::uint32_t level = 1; level <= levels; ++level) {
+      std::vector<std::uint32_t> next;
+      for (const std::uint32_t parent : cells)
+        for (std::uint32_t child = 0; child < 8; ++child) {
+          const std::uint32_t x = 2 * (parent & CARVE_AXIS_MASK) + (child & 1);
+          const std::uint32_t y = 2 * ((parent >> CARVE_AXIS_BITS) & CARVE_AXIS_MASK) + ((child >> 1) & 1);
+          const std::uint32_t z = 2 * ((parent >> (2 * CARVE_AXIS_BITS)) & CARVE_AXIS_MASK) + (child >> 2);
+          visit(encode(x, y, z) | (parent & CARVE_FULL_BIT), level, levels, next, result);
+        }
+      cells = std::move(next);
+    }
+    return result;
+  }
+
+ private:
+  static std::uint32_t encode(std::uint32_t x, std::uint32_t y, std::uint32_t z) {
+    return x | (y << CARVE_AXIS_BITS) | (z << (2 * CARVE_AXIS_BITS));
+  }
+
+  void visit(std::uint32_t cell, std::uint32_t level, std::uint32_t levels, std::vector<std::uint32_t>& survivors,
+             CarveResult& result) const {
+    if (level == levels) {
+      keepVoxel(cell, result);
+      return;
+    }
+    std::uint32_t kept = cell;
+    if (!(cell & CARVE_FULL_BIT)) {
+      const Coverage coverage = cellCoverage(cell, level, levels);
+      if (coverage == Coverage::kEmpty) return;
+      if (coverage == Coverage::kFull) kept |= CARVE_FULL_BIT;
+    }
+    if (survivors.size() >= p_.max_cells) {
+      result.overflow = true;
+      return;
+    }
+    survivors.push_back(kept);
+  }
+
+  bool foreground(std::uint32_t index) const {
+    const std::uint32_t pixel = pixels_[index];
+    if (p_.use_silhouettes) return (pixel >> 24) > 127u;
+    const BackgroundStats& s = background_[index];
+    const float colour[3] = {float(pixel & 255u), float((pixel >> 8) & 255u), float((pixel >> 16) & 255u)};
+    const float mean[3] = {s.mean.x, s.mean.y, s.mean.z}, inv[3] = {s.inv_sigma.x, s.inv_sigma.y, s.inv_sigma.z};
+    float numerator = 0.0f, denominator = 0.0f;
+    for (int c = 0; c < 3; ++c) {
+      const float e = mean[c] * inv[c];
+      numerator += colour[c] * inv[c] * e;
+      denominator += e * e;
+    }
+    const float alpha = denominator > 1e-6f ? numerator / denominator : 1.0f;
+    float chroma2 = 0.0f;
+    for (int c = 0; c < 3; ++c) {
+      const float d = (colour[c] - alpha * mean[c]) * inv[c];
+      chroma2 += d * d;
+    }
+    return chroma2 > p_.chroma_threshold * p_.chroma_threshold || alpha < p_.darkest_shadow || alpha > p_.brightest;
+  }
+
+  // The pixel rectangle a cell's corners project to in one camera; false when a corner is
+  // behind the camera (then the camera cannot judge the cell).
+  bool footprint(const CarveCamera& camera, float x0, float y0, float z0, float size, int& px0, int& px1, int& py0, int& py1) const {
+    float u_min = 1e30f, u_max = -1e30f, v_min = 1e30f, v_max = -1e30f;
+    for (std::uint32_t corner = 0; corner < 8; ++corner) {
+      float u, v;
+      if (!project(camera, x0 + float(corner & 1) * size, y0 + float((corner >> 1) & 1) * size, z0 + float(corner >> 2) * size, u, v))
+        return false;
+      u_min = std::min(u_min, u), u_max = std::max(u_max, u), v_min = std::min(v_min, v), v_max = std::max(v_max, v);
+    }
+    const int width = int(camera.image.y), height = int(camera.image.z);
+    px0 = std::max(0, int(std::floor(u_min + 0.5f))), px1 = std::min(width - 1, int(std::floor(u_max + 0.5f)));
+    py0 = std::max(0, int(std::floor(v_min + 0.5f))), py1 = std::min(height - 1, int(std::floor(v_max + 0.5f)));
+    return true;
+  }
+
+  Coverage cellCoverage(std::uint32_t cell, std::uint32_t level, std::uint32_t levels) const {
+    const float size = p_.origin_voxel.w * float(1u << (levels - level));
+    const float x0 = p_.origin_voxel.x + float(cell & CARVE_AXIS_MASK) * size;
+    const float y0 = p_.origin_voxel.y + float((cell >> CARVE_AXIS_BITS) & CARVE_AXIS_MASK) * size;
+    const float z0 = p_.origin_voxel.z + float((cell >> (2 * CARVE_AXIS_BITS)) & CARVE_AXIS_MASK) * size;
+    bool all_full = true;
+    for (const CarveCamera& camera : cameras_) {
+      int px0, px1, py0, py1;
+      if (!footprint(camera, x0, y0, z0, size, px0, px1, py0, py1)) {
+        all_full = false;
+        continue;
+      }
+      if (px0 > px1 || py0 > py1) return Coverage::kEmpty;  // outside this camera's image
+      const int width = int(camera.image.y);
+      bool any_foreground = false, any_background = false;
+      for (int y = py0; y <= py1 && !(any_foreground && any_background); ++y)
+        for (int x = px0; x <= px1 && !(any_foreground && any_background); ++x) {
+          const bool fg = foreground(camera.image.x + std::uint32_t(y * width + x));
+          any_foreground |= fg;
+          any_background |= !fg;
+        }
+      if (!any_foreground) return Coverage::kEmpty;
+      all_full = all_full && !any_background;
+    }
+    return all_full ? Coverage::kFull : Coverage::kPartial;
+  }
+
+  // A finest voxel stays when at least half of its footprint is foreground in every camera
+  // that can judge it.
+  bool mostlyForeground(std::uint32_t cell) const {
+    const float size = p_.origin_voxel.w;
+    const float x0 = p_.origin_voxel.x + float(cell & CARVE_AXIS_MASK) * size;
+    const float y0 = p_.origin_voxel.y + float((cell >> CARVE_AXIS_BITS) & CARVE_AXIS_MASK) * size;
+    const float z0 = p_.origin_voxel.z + float((cell >> (2 * CARVE_AXIS_BITS)) & CARVE_AXIS_MASK) * size;
+    for (const CarveCamera& camera : cameras_) {
+      int px0, px1, py0, py1;
+      if (!footprint(camera, x0, y0, z0, size, px0, px1, py0, py1)) continue;
+      if (px0 > px1 || py0 > py1) return false;
+      const int width = int(camera.image.y);
+      std::uint32_t foreground_pixels = 0, pixels = 0;
+      for (int y = py0; y <= py1; ++y)
+        for (int x = px0; x <= px1; ++x) {
+          foreground_pixels += foreground(camera.image.x + std::uint32_t(y * width + x)) ? 1u : 0u;
+          ++pixels;
+        }
+      if (2 * foreground_pixels < pixels) return false;
+    }
+    return true;
+  }
+
+  void keepVoxel(std::uint32_t cell, CarveResult& result) const {
+    const bool full = (cell & CARVE_FULL_BIT) != 0;
+    if (!full && !mostlyForeground(cell)) return;
+    const float size = p_.origin_voxel.w;
+    const float cx = p_.origin_voxel.x + (float(cell & CARVE_AXIS_MASK) + 0.5f) * size;
+    const float cy = p_.origin_voxel.y + (float((cell >> CARVE_AXIS_BITS) & CARVE_AXIS_MASK) + 0.5f) * size;
+    const float cz = p_.origin_voxel.z + (float((cell >> (2 * CARVE_AXIS_BITS)) & CARVE_AXIS_MASK) + 0.5f) * size;
+    std::uint32_t sum[3] = {0, 0, 0}, seen = 0;
+    for (const CarveCamera& camera : cameras_) {
+      float u, v;
+      const int width = int(camera.image.y), height = int(camera.image.z);
+      if (!project(camera, cx, cy, cz, u, v)) continue;
+      const int x = int(std::floor(u + 0.5f)), y = int(std::floor(v + 0.5f));
+      if (x < 0 || x >= width || y < 0 || y >= height) continue;
+      const std::uint32_t pixel = pixels_[camera.image.x + std::uint32_t(y * width + x)];
+      sum[0] += (pixel >> 16) & 255u, sum[1] += (pixel >> 8) & 255u, sum[2] += pixel & 255u;  // BGR → RGB
+      ++seen;
+    }
+    if (seen == 0) return;
+    if (result.voxels.size() >= p_.max_voxels) {
+      result.overflow = true;
+      return;
+    }
+    const std::uint32_t colour = (sum[0] / seen) | ((sum[1] / seen) << 8) | ((sum[2] / seen) << 16) | (seen << 24);
+    result.voxels.push_back({cell & ~CARVE_FULL_BIT, colour, 0, 0});
+  }
+
+  const CarveParams& p_;
+  const std::vector<CarveCamera>& cameras_;
+  const std::vector<std::uint32_t>& pixels_;
+  const std::vector<BackgroundStats>& background_;
+};
+
+}  // namespace
+
+CarveResult CarveCpu::evaluate() { return Reference(params_, cameras_, pixels_, background_).run(); }
+
+}  // namespace pirouette::carve

@@ -1,0 +1,46 @@
+#pragma once
+#include <memory>
+#include <optional>
+
+#include "gpu/buffer.h"
+#include "gpu/command_batch.h"
+#include "gpu/compute_pipeline.h"
+#include "gpu/context.h"
+#include "pipelines/carve/carve.h"
+
+namespace pirouette::carve {
+
+// shaders/carve.comp: one dispatch per level, the levels after the first sized by the device
+// itself (indirect dispatch), all in one command buffer, one submit, no read-back between
+// levels.
+class CarveVulkan final : public VoxelCarver {
+ public:
+  // Creates the pipeline and runs a one-voxel carve, so lavapipe compiles the shader at
+  // start-up, not in the first frame.
+  explicit CarveVulkan(std::shared_ptr<const gpu::Context> context);
+
+  std::string name() const override { return "vulkan"; }
+  std::vector<StageTiming> timings() const override { return batch_.stageTimings(); }
+  int dispatchesPerFrame() const { return 1 + 2 * static_cast<int>(params_.coarse_dims.w); }
+
+ protected:
+  void upload(bool static_inputs_changed) override;
+  CarveResult evaluate() override;
+
+ private:
+  struct Buffers {
+    gpu::Buffer cameras;
+    gpu::Buffer pixels;
+    gpu::Buffer background;
+    gpu::Buffer cells;
+    gpu::Buffer state;
+    gpu::Buffer voxels;
+  };
+
+  std::shared_ptr<const gpu::Context> context_;  // outlives the members below
+  gpu::ComputePipeline pipeline_;
+  gpu::CommandBatch batch_;
+  std::optional<Buffers> buffers_;
+};
+
+}  // namespace pirouette::carve

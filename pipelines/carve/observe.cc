@@ -1,0 +1,101 @@
+#include "pipelines/carve/observe.h"
+
+#include <algorithm>
+
+#include <fmt/format.h>
+#include <opencv2/imgproc.hpp>
+#include <spdlog/spdlog.h>
+
+#include "core/error.h"
+
+namespace pirouette::carve {
+
+ForegroundSource parseForegroundSource(const std::string& text) {
+  if (text == "auto") return ForegroundSource::kAuto;
+  if (text == "silhouettes") return ForegroundSource::kSilhouettes;
+  if (text == "background") return ForegroundSource::kBackground;
+  throw Error(fmt::format("foreground source '{}': expected auto, silhouettes or background", text));
+}
+
+namespace {
+
+constexpr int kMedianFrames = 31;  // frames sampled for a temporal-median background
+
+std::vector<vision::BackgroundModel> learnBackgrounds(const io::Sequence& sequence, std::string& how) {
+  std::vector<vision::BackgroundModel> models;
+  const int cameras = static_cast<int>(sequence.cameras().size());
+  if (sequence.backgroundFrameCount() > 0) {
+    how = fmt::format("background model from {} empty-scene frames per camera", sequence.backgroundFrameCount());
+    for (int c = 0; c < cameras; ++c) {
+      std::vector<cv::Mat> frames;
+      for (int b = 0; b < sequence.backgroundFrameCount(); ++b) frames.push_back(sequence.background(c, b));
+      models.push_back(vision::BackgroundModel::learn(frames));
+    }
+    return models;
+  }
+  const int count = std::min(kMedianFrames, sequence.frameCount());
+  how = fmt::format("background model from the temporal median of {} frames (no empty-scene frames)", count);
+  for (int c = 0; c < cameras; ++c) {
+    std::vector<cv::Mat> frames;
+    for (int i = 0; i < count; ++i) frames.push_back(sequence.image(c, static_cast<int>(std::llround(double(i) * (sequence.frameCount() - 1) / std::max(count - 1, 1)))));
+    models.push_back(vision::BackgroundModel::temporalMedian(frames));
+  }
+  return models;
+}
+
+}  // namespace
+
+Observation observe(const io::Sequence& sequence, double voxel, ForegroundSource source) {
+  Observation observation;
+  if (sequence.captureVolume()) {
+    observation.volume = *sequence.captureVolume();
+  } else {
+    observation.volume = vision::jointlySeenVolume(sequence.cameras());
+    spdlog::info("no capture volume given: carving [{:.2f} {:.2f} {:.2f}]..[{:.2f} {:.2f} {:.2f}] m, what every camera sees",
+                 observation.volume.min.x(), observation.volume.min.y(), observation.volume.min.z(), observation.volume.max.x(),
+                 observation.volume.max.y(), observation.volume.max.z());
+  }
+  observation.grid = CarveGrid::fit(observation.volume, voxel);
+  if (source == ForegroundSource::kAuto)
+    source = sequence.layout() == "parsec" && sequence.hasMasks() ? ForegroundSource::kSilhouettes : ForegroundSource::kBackground;
+  if (source == ForegroundSource::kSilhouettes) {
+    if (!sequence.hasMasks()) throw Error(fmt::format("{}: has no silhouettes", sequence.folder().string()));
+    observation.silhouettes = true;
+    observation.foreground = "given silhouettes";
+  } else {
+    observation.backgrounds = learnBackgrounds(sequence, observation.foreground);
+  }
+  return observation;
+}
+
+CarveResult carveFrame(VoxelCarver& carver, const io::Sequence& sequence, const Observation& observation, int frame) {
+  if (frame < 0 || frame >= sequence.frameCount())
+    throw Error(fmt::format("frame {}: the sequence has frames 0..{}", frame, sequence.frameCount() - 1));
+  carver.configure(sequence.cameras(), observation.grid, observation.silhouettes ? nullptr : &observation.backgrounds);
+  std::vector<cv::Mat> images, masks;
+  for (std::size_t c = 0; c < sequence.cameras().size(); ++c) {
+    images.push_back(sequence.image(static_cast<int>(c), frame));
+    if (observation.silhouettes) masks.push_back(sequence.mask(static_cast<int>(c), frame));
+  }
+  return carver.carve(images, masks);
+}
+
+cv::Mat hullSilhouette(const CarveGrid& grid, std::span<const Voxel> voxels, const vision::Camera& camera) {
+  cv::Mat mask = cv::Mat::zeros(camera.height, camera.width, CV_8UC1);
+  const double half = 0.5 * grid.voxel;
+  for (const Voxel& voxel : voxels) {
+    const Eigen::Vector3d centre = grid.centre(voxel.cell);
+    std::vector<cv::Point> corners;
+    for (int corner = 0; corner < 8; ++corner) {
+      const Eigen::Vector3d p = centre + half * Eigen::Vector3d((corner & 1) ? 1 : -1, (corner & 2) ? 1 : -1, (corner & 4) ? 1 : -1);
+      if (const auto pixel = camera.project(p)) corners.emplace_back(int(std::lround(pixel->x())), int(std::lround(pixel->y())));
+    }
+    if (corners.size() < 8) continue;
+    std::vector<cv::Point> hull;
+    cv::convexHull(corners, hull);
+    cv::fillConvexPoly(mask, hull, cv::Scalar(255));
+  }
+  return mask;
+}
+
+}  // namespace pirouette::carve

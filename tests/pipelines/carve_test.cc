@@ -1,0 +1,244 @@
+// The carve pass: Vulkan against the CPU reference on fresh random inputs (validation layer
+// on), and the hull of rendered studio sequences against the true body.
+#include <random>
+#include <set>
+
+#include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
+
+#include "core/error.h"
+#include "gpu/backend.h"
+#include "io/rig.h"
+#include "io/studio.h"
+#include "pipelines/carve/carve.h"
+#include "pipelines/carve/carve_cpu.h"
+#include "pipelines/carve/carve_vulkan.h"
+#include "support/parity.h"
+#include "support/test_seed.h"
+
+namespace pirouette::carve {
+namespace {
+
+const vision::CaptureVolume kVolume{{-1.0, -1.0, 0.0}, {1.0, 1.0, 2.0}};
+
+std::vector<vision::Camera> ringOfCameras(int count, int width, int height, std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> jitter(-0.3, 0.3);
+  std::vector<vision::Camera> cameras;
+  for (int c = 0; c < count; ++c) {
+    const double azimuth = 2 * M_PI * c / count + jitter(rng);
+    const Eigen::Vector3d eye(4.5 * std::cos(azimuth), 4.5 * std::sin(azimuth), 1.8 + jitter(rng));
+    vision::Camera camera = vision::lookAtCamera("c" + std::to_string(c), eye, {0, 0, 1}, width, height, 1.0);
+    camera.distortion = {0.05 * jitter(rng), 0.01 * jitter(rng), 0, 0, 0};
+    cameras.push_back(camera);
+  }
+  return cameras;
+}
+
+// Random filled ellipses around where the volume's middle projects: silhouettes with
+// structure at every scale of the hierarchy.
+cv::Mat blobMask(const vision::Camera& camera, std::mt19937_64& rng) {
+  cv::Mat mask = cv::Mat::zeros(camera.height, camera.width, CV_8UC1);
+  const Eigen::Vector2d centre = *camera.project({0, 0, 1});
+  std::normal_distribution<double> spread(0, 0.12 * camera.height);
+  std::uniform_real_distribution<double> axis(2, 0.15 * camera.height), angle(0, 180);
+  for (int e = 0; e < 6; ++e)
+    cv::ellipse(mask, cv::Point(int(centre.x() + spread(rng)), int(centre.y() + spread(rng))),
+                cv::Size(int(axis(rng)), int(axis(rng))), angle(rng), 0, 360, cv::Scalar(255), cv::FILLED);
+  return mask;
+}
+
+// Uniform noise from OpenCV's generator (seeded from the test seed in each test).
+cv::Mat noiseImage(int width, int height) {
+  cv::Mat image(height, width, CV_8UC3);
+  cv::randu(image, cv::Scalar::all(0), cv::Scalar::all(255));
+  return image;
+}
+
+bool sameColour(const Voxel& a, const Voxel& b) { return a.colour == b.colour; }
+std::uint32_t cellOf(const Voxel& v) { return v.cell; }
+
+class CarveParity : public testing::VulkanTest {};
+
+TEST_F(CarveParity, SilhouettesGiveTheSameVoxels) {
+  PIROUETTE_FRESH_SEED(seed);
+  std::mt19937_64 rng(seed);
+  cv::theRNG().state = seed;
+  CarveCpu cpu;
+  CarveVulkan vulkan(sharedContext());
+  for (int trial = 0; trial < 3; ++trial) {
+    const auto cameras = ringOfCameras(4, 160 + 40 * trial, 120 + 30 * trial, rng);
+    const CarveGrid grid = CarveGrid::fit(kVolume, 0.04 / (1 + trial % 2));
+    std::vector<cv::Mat> images, masks;
+    for (const auto& camera : cameras) {
+      images.push_back(noiseImage(camera.width, camera.height));
+      masks.push_back(blobMask(camera, rng));
+    }
+    cpu.configure(cameras, grid, nullptr);
+    vulkan.configure(cameras, grid, nullptr);
+    const CarveResult reference = cpu.carve(images, masks);
+    const CarveResult actual = vulkan.carve(images, masks);
+    EXPECT_GT(reference.voxels.size(), 50u) << "the inputs leave something to compare";
+    EXPECT_FALSE(reference.overflow);
+    EXPECT_FALSE(actual.overflow);
+    // Same float arithmetic in the same order: only a projection that lands exactly on a
+    // pixel boundary could round differently, so allow 0.5 % of the voxels to differ.
+    EXPECT_TRUE(testing::matchesReferenceSet<Voxel>(reference.voxels, actual.voxels, cellOf, sameColour, 0.005));
+  }
+}
+
+TEST_F(CarveParity, BackgroundModelGivesTheSameVoxels) {
+  PIROUETTE_FRESH_SEED(seed);
+  std::mt19937_64 rng(seed);
+  cv::theRNG().state = seed;
+  const auto cameras = ringOfCameras(4, 200, 150, rng);
+  const CarveGrid grid = CarveGrid::fit(kVolume, 0.03);
+  std::vector<vision::BackgroundModel> models;
+  std::vector<cv::Mat> images;
+  for (const auto& camera : cameras) {
+    const cv::Mat plate = noiseImage(camera.width, camera.height);
+    std::vector<cv::Mat> empty;
+    for (int f = 0; f < 4; ++f) {
+      cv::Mat noisy = plate.clone(), noise(plate.size(), CV_16SC3);
+      cv::randn(noise, cv::Scalar::all(0), cv::Scalar::all(2.0));
+      noisy.convertTo(noisy, CV_16SC3);
+      cv::add(noisy, noise, noisy);
+      noisy.convertTo(noisy, CV_8UC3);
+      empty.push_back(noisy);
+    }
+    models.push_back(vision::BackgroundModel::learn(empty));
+    // The frame: the plate with coloured blobs where the silhouette is and a shadow beside it.
+    cv::Mat frame = plate.clone();
+    const cv::Mat mask = blobMask(camera, rng);
+    frame.setTo(cv::Scalar(40, 200, 90), mask);
+    cv::Mat shadow = cv::Mat::zeros(mask.size(), CV_8UC1);
+    cv::rectangle(shadow, cv::Rect(0, camera.height * 3 / 4, camera.width, camera.height / 4), cv::Scalar(255), cv::FILLED);
+    cv::Mat darker;
+    frame.convertTo(darker, CV_8UC3, 0.6);
+    darker.copyTo(frame, shadow & ~mask);
+    images.push_back(frame);
+  }
+  CarveCpu cpu;
+  CarveVulkan vulkan(sharedContext());
+  cpu.configure(cameras, grid, &models);
+  vulkan.configure(cameras, grid, &models);
+  const CarveResult reference = cpu.carve(images);
+  const CarveResult actual = vulkan.carve(images);
+  EXPECT_GT(reference.voxels.size(), 50u);
+  EXPECT_TRUE(testing::matchesReferenceSet<Voxel>(reference.voxels, actual.voxels, cellOf, sameColour, 0.005));
+}
+
+TEST_F(CarveParity, ACarveBiggerThanItsBuffersSaysSoOnBothBackends) {
+  PIROUETTE_FRESH_SEED(seed);
+  std::mt19937_64 rng(seed);
+  const auto cameras = ringOfCameras(2, 64, 48, rng);
+  CarveGrid grid = CarveGrid::fit(kVolume, 0.01);  // 200³ voxels, all foreground
+  std::vector<cv::Mat> images, masks;
+  for (const auto& camera : cameras) {
+    images.push_back(cv::Mat(camera.height, camera.width, CV_8UC3, cv::Scalar(1, 2, 3)));
+    masks.push_back(cv::Mat(camera.height, camera.width, CV_8UC1, cv::Scalar(255)));
+  }
+  CarveCpu cpu;
+  CarveVulkan vulkan(sharedContext());
+  cpu.configure(cameras, grid, nullptr);
+  vulkan.configure(cameras, grid, nullptr);
+  EXPECT_TRUE(cpu.carve(images, masks).overflow);
+  EXPECT_TRUE(vulkan.carve(images, masks).overflow);
+}
+
+TEST(Carve, BadInputsAreClearErrors) {
+  std::mt19937_64 rng(1);
+  const auto cameras = ringOfCameras(2, 64, 48, rng);
+  CarveCpu cpu;
+  EXPECT_THROW(cpu.configure({}, CarveGrid::fit(kVolume, 0.04), nullptr), Error);
+  cpu.configure(cameras, CarveGrid::fit(kVolume, 0.04), nullptr);
+  const cv::Mat image(48, 64, CV_8UC3), mask(48, 64, CV_8UC1, cv::Scalar(0));
+  const cv::Mat wrong(40, 64, CV_8UC3);
+  EXPECT_THROW(cpu.carve(std::vector<cv::Mat>{image}, std::vector<cv::Mat>{mask}), Error);               // one image, two cameras
+  EXPECT_THROW(cpu.carve(std::vector<cv::Mat>{image, wrong}, std::vector<cv::Mat>{mask, mask}), Error);  // wrong size
+  EXPECT_THROW(cpu.carve(std::vector<cv::Mat>{image, image}), Error);                                   // no silhouettes
+  EXPECT_THROW(CarveGrid::fit(kVolume, 0.0), Error);
+  EXPECT_THROW(CarveGrid::fit({{-5, -5, 0}, {5, 5, 3}}, 0.005), Error);  // 2000 voxels along x
+}
+
+// --- the hull of a rendered subject ----------------------------------------------------
+
+struct HullScore {
+  double recall = 0;     // share of the voxels inside the true body that the hull keeps
+  double precision = 0;  // share of the hull's voxels inside the true body
+  std::size_t hull = 0, body = 0;
+};
+
+HullScore scoreStudioHull(int camera_count, std::uint64_t seed) {
+  const body::BodyModel& model = body::BodyModel::builtin();
+  Eigen::VectorXd pose = model.restPose();
+  pose.head<3>() = Eigen::Vector3d(0.1, -0.2, 0.98);
+  pose[3] = 0.4;
+  pose[model.poseIndex("l_upper_arm.elevate")] = 0.6;
+  pose[model.poseIndex("r_upper_arm.elevate")] = -0.3;
+  pose[model.poseIndex("l_thigh.flex")] = -0.4;
+  pose[model.poseIndex("l_shin.flex")] = 0.5;
+  const vision::CaptureVolume volume{{-1.2, -1.2, 0.0}, {1.2, 1.2, 2.2}};
+  const io::Rig rig = io::Rig::load(camera_count == 8 ? "ring8" : "paper4");
+  io::StudioOptions options;
+  options.seed = seed;
+  const io::Studio studio(model, io::SubjectSurface::builtin(model), io::fitRig(rig, volume, camera_count), options);
+  std::vector<vision::BackgroundModel> backgrounds;
+  std::vector<cv::Mat> images;
+  for (int c = 0; c < camera_count; ++c) {
+    std::vector<cv::Mat> empty;
+    for (int b = 0; b < 5; ++b) empty.push_back(studio.renderBackground(c, -1 - b));
+    backgrounds.push_back(vision::BackgroundModel::learn(empty));
+    images.push_back(studio.renderFrame(c, 0, {pose}));
+  }
+  const CarveGrid grid = CarveGrid::fit(volume, 0.02);
+  CarveCpu carver;
+  carver.configure(studio.cameras(), grid, &backgrounds);
+  const CarveResult hull = carver.carve(images);
+  const auto capsules = studio.place(pose);
+  auto inside = [&](const Eigen::Vector3d& p) {
+    for (const auto& capsule : capsules)
+      if (io::capsuleDistance(capsule, p.cast<float>()) < 0) return true;
+    return false;
+  };
+  HullScore score;
+  std::set<std::uint32_t> kept;
+  for (const Voxel& voxel : hull.voxels) {
+    kept.insert(voxel.cell);
+    score.precision += inside(grid.centre(voxel.cell));
+  }
+  score.hull = hull.voxels.size();
+  score.precision /= std::max<std::size_t>(score.hull, 1);
+  const Eigen::Vector3i finest = grid.coarse * (1 << grid.levels);
+  std::size_t found = 0;
+  for (int z = 0; z < finest.z(); ++z)
+    for (int y = 0; y < finest.y(); ++y)
+      for (int x = 0; x < finest.x(); ++x) {
+        const std::uint32_t cell = x | (y << CARVE_AXIS_BITS) | (z << (2 * CARVE_AXIS_BITS));
+        if (!inside(grid.centre(cell))) continue;
+        ++score.body;
+        found += kept.count(cell);
+
+      }
+  score.recall = double(found) / std::max<std::size_t>(score.body, 1);
+  return score;
+}
+
+TEST(CarveStudio, TheHullHoldsTheBodyAndMoreCamerasCarveItTighter) {
+  PIROUETTE_FRESH_SEED(seed);
+  const HullScore four = scoreStudioHull(4, seed), eight = scoreStudioHull(8, seed);
+  std::printf("hull vs true body, 2 cm voxels: 4 cameras recall %.4f precision %.3f (%zu hull, %zu body voxels); "
+              "8 cameras recall %.4f precision %.3f (%zu hull)\n",
+              four.recall, four.precision, four.hull, four.body, eight.recall, eight.precision, eight.hull);
+  EXPECT_GT(four.body, 2000u);
+  // The paper's rig keeps ≥ 98 % of the body (measured 99.3–99.5 %). Every camera can carve a
+  // true voxel whose footprint is mostly outside its silhouette's edge, so eight cameras keep a
+  // little less (measured 96.8–99.1 %).
+  EXPECT_GE(four.recall, 0.98);
+  EXPECT_GE(eight.recall, 0.95);
+  // A visual hull is the body plus what no camera can rule out: fewer with more cameras.
+  EXPECT_GT(eight.precision, four.precision);
+  EXPECT_GT(four.precision, 0.3);
+}
+
+}  // namespace
+}  // namespace pirouette::carve
