@@ -239,12 +239,17 @@ void Studio::buildRoom() {
   float top = 0;
   for (const vision::Camera& camera : cameras_) {
     const Eigen::Vector3f centre = camera.centre().cast<float>();
-    lo = lo.cwiseMin(centre.head<2>());
-    hi = hi.cwiseMax(centre.head<2>());
+    // Where the camera looks: its optical axis at 1 m above the floor (the middle of what a
+    // rig films), so the room encloses the subject even when every camera is on one side.
+    const Eigen::Vector3f axis = camera.R.row(2).transpose().cast<float>();
+    const float reach = std::abs(axis.z()) > 1e-3f ? std::clamp((1.0f - centre.z()) / axis.z(), 0.0f, 20.0f) : 20.0f;
+    const Eigen::Vector3f target = centre + reach * axis;
+    lo = lo.cwiseMin(centre.head<2>()).cwiseMin(target.head<2>());
+    hi = hi.cwiseMax(centre.head<2>()).cwiseMax(target.head<2>());
     top = std::max(top, centre.z());
   }
-  // Walls 1.5 m behind the outermost cameras, so furniture (≤ 0.8 m deep) never stands
-  // between a camera and the capture area.
+  // Walls 1.5 m beyond the outermost cameras and targets, so furniture (≤ 0.8 m deep) never
+  // stands between a camera and the capture area.
   room_lo_ = lo - Eigen::Vector2f::Constant(1.5f);
   room_hi_ = hi + Eigen::Vector2f::Constant(1.5f);
   room_height_ = std::max(3.2f, top + 0.8f);

@@ -358,6 +358,28 @@ TEST_F(RenderedSequence, DeterministicUnderTheSeedAndBackgroundsHaveNoSubject) {
   }
 }
 
+TEST(Studio, MotionBlurSmearsOnlyWhereTheSubjectMoves) {
+  const body::BodyModel& model = body::BodyModel::builtin();
+  StudioOptions options;
+  options.noise_sigma = 0.0f;
+  const Studio studio(model, SubjectSurface::builtin(model), {vision::lookAtCamera("c", {0, -4, 1.2}, {0, 0, 1}, 160, 120, 1.0)},
+                      options);  // in front of the subject
+  Eigen::VectorXd still = model.restPose(), moved = model.restPose();
+  still.head<3>() = moved.head<3>() = Eigen::Vector3d(0, 0, 0.98);
+  moved[model.poseIndex("l_upper_arm.elevate")] = -1.2;  // the left arm sweeps up from the T-pose
+  const Eigen::VectorXd halfway = 0.5 * (still + moved);
+  const cv::Mat sharp = studio.renderFrame(0, 0, {halfway});
+  const cv::Mat blurred = studio.renderFrame(0, 0, {still, halfway, moved});
+  cv::Mat changed;
+  cv::compare(sharp, blurred, changed, cv::CMP_NE);
+  cv::cvtColor(changed, changed, cv::COLOR_BGR2GRAY);
+  ASSERT_GT(cv::countNonZero(changed), 20) << "the sweeping arm leaves a smear";
+  // Only the arm and its shadow: a few per cent of the image, and not the trunk.
+  EXPECT_LT(cv::countNonZero(changed), 160 * 120 / 20);
+  const Eigen::Vector2d pelvis = *studio.cameras()[0].project({0, 0, 0.98});
+  EXPECT_EQ(changed.at<std::uint8_t>(int(std::lround(pelvis.y())), int(std::lround(pelvis.x()))), 0);
+}
+
 TEST_F(RenderedSequence, BadOutputsAndOptionsAreRefusedAndNothingIsOverwritten) {
   const fs::path seq = root_ / "existing";
   fs::create_directories(seq);
