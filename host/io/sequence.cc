@@ -210,9 +210,8 @@ struct NumberRun {
 // The file numbers every folder has: from the first number all of them have, as long as none
 // has a gap. Files outside it are said once and ignored.
 NumberRun commonRun(const std::vector<NumberedFiles>& folders, const std::string& what) {
-  NumberRun run;
-  if (folders.empty() || std::any_of(folders.begin(), folders.end(), [](const NumberedFiles& f) { return f.empty(); })) return run;
-  run.first = folders.front().begin()->first;
+  NumberRun run{std::numeric_limits<long long>::min(), 0};
+  if (folders.empty() || std::any_of(folders.begin(), folders.end(), [](const NumberedFiles& f) { return f.empty(); })) return {};
   for (const NumberedFiles& files : folders) run.first = std::max(run.first, files.begin()->first);
   auto everyone_has = [&](long long number) {
     return std::all_of(folders.begin(), folders.end(), [&](const NumberedFiles& files) { return files.count(number) > 0; });
@@ -403,10 +402,10 @@ void openEasyMocap(SequenceContents& s) {
   NumberRun frames = image_folders.empty() ? NumberRun{} : attachImageFrames(s, image_folders);
   frames.count = std::numeric_limits<int>::max();
   for (const CameraStreams& streams : s.streams) frames.count = std::min(frames.count, streams.frames->count());
-  if (const auto dirs = optionalFolders(s, "groundtruth/masks/<cam>/", [&](std::size_t c) { return s.folder / "groundtruth" / "masks" / s.cameras[c].name; }))
-    attachMasks(s, *dirs, frames);
-  if (const auto dirs = optionalFolders(s, "background/<cam>/", [&](std::size_t c) { return s.folder / "background" / s.cameras[c].name; }))
-    attachBackgrounds(s, *dirs);
+  const auto masks = [&](std::size_t c) { return s.folder / "groundtruth" / "masks" / s.cameras[c].name; };
+  if (const auto dirs = optionalFolders(s, "groundtruth/masks/<cam>/", masks)) attachMasks(s, *dirs, frames);
+  const auto backgrounds = [&](std::size_t c) { return s.folder / "background" / s.cameras[c].name; };
+  if (const auto dirs = optionalFolders(s, "background/<cam>/", backgrounds)) attachBackgrounds(s, *dirs);
   readMeta(s);
 }
 
@@ -486,7 +485,8 @@ void openPose2Sim(SequenceContents& s) {
     s.cameras[c].name = video_name;
     s.streams.push_back({std::make_unique<VideoFrames>(videos[c]), nullptr, nullptr});
   }
-  if (!renamed.empty()) spdlog::warn("{}: calibrated cameras paired with videos of other names, in order: {}", s.folder.string(), joined(renamed));
+  if (!renamed.empty())
+    spdlog::warn("{}: calibrated cameras paired with videos of other names, in order: {}", s.folder.string(), joined(renamed));
   spdlog::info("{}: Pose2Sim sequences have no background frames or masks", s.folder.string());
 }
 
@@ -530,7 +530,8 @@ void countFrames(SequenceContents& s) {
     s.background_count = std::min(s.background_count, streams.background ? streams.background->count() : 0);
     s.has_masks = s.has_masks && streams.masks;
   }
-  if (most > s.frame_count) spdlog::warn("{}: cameras have {} to {} frames: the first {} are used", s.folder.string(), s.frame_count, most, s.frame_count);
+  if (most > s.frame_count)
+    spdlog::warn("{}: cameras have {} to {} frames: the first {} are used", s.folder.string(), s.frame_count, most, s.frame_count);
   if (s.meta_frames && *s.meta_frames != s.frame_count)
     spdlog::warn("{}: meta.json says {} frames, the cameras have {}", s.folder.string(), *s.meta_frames, s.frame_count);
 }
@@ -758,7 +759,8 @@ vision::Camera pose2SimCamera(const toml::table& table, const std::string& name,
   camera.t = Eigen::Vector3d(translation[0], translation[1], translation[2]);
   const std::vector<double> size = fields.numbers("size", 2, 2);
   for (double pixels : size)
-    if (!(pixels >= 1 && pixels <= 65536 && pixels == std::floor(pixels))) fields.fail("size", "'size' must be [width, height] in whole pixels");
+    if (!(pixels >= 1 && pixels <= 65536 && pixels == std::floor(pixels)))
+      fields.fail("size", "'size' must be [width, height] in whole pixels");
   camera.width = static_cast<int>(size[0]);
   camera.height = static_cast<int>(size[1]);
   return camera;

@@ -8,10 +8,12 @@
 //   parsec     PARSEC bodytrack: CAMn/imageNNNN.bmp (grey), FGn/ (silhouettes), CALIB/CameraN.cal
 //              (Bouguet toolbox, 25 numbers, translation in mm)
 //   pose2sim   Pose2Sim: calibration/<one>.toml (Pose2Sim's OpenCV calibration, metres) and
-//              videos/*.mp4, paired with the calibration's cameras in order, as Pose2Sim does
+//              videos/*.mp4|avi|mkv|mov sorted by name, paired with the calibration's cameras in
+//              the file's order as Pose2Sim does; the cameras take the videos' names
 //
 // Image files are matched across cameras by the number at the end of their name: frame k is
-// the file numbered first + k, `first` being the first number every camera has. What is
+// the file numbered first + k, `first` being the first number every camera has. A video may be
+// up to 15 px narrower or shorter than its calibration (codec padding cropped off). What is
 // optional and missing is said once (log), not failed on; bad input throws Error with one line
 // that names the file (and `file:line:` where the problem has a line).
 #include <filesystem>

@@ -5,11 +5,13 @@
 #include "io/sequence.h"
 
 #include <chrono>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <map>
 #include <random>
 #include <sstream>
+#include <unistd.h>
 
 #include <gtest/gtest.h>
 #include <opencv2/calib3d.hpp>
@@ -171,7 +173,8 @@ class SequenceFolder : public ::testing::Test {
   }
 
   static cv::Mat readImage(const fs::path& seq, const std::string& kind, const std::string& camera, int index) {
-    return cv::imread((seq / kind / camera / cv::format("%06d.png", index)).string(), kind == "groundtruth/masks" ? cv::IMREAD_GRAYSCALE : cv::IMREAD_COLOR);
+    const int flags = kind == "groundtruth/masks" ? cv::IMREAD_GRAYSCALE : cv::IMREAD_COLOR;
+    return cv::imread((seq / kind / camera / cv::format("%06d.png", index)).string(), flags);
   }
 
   fs::path root_;
@@ -285,7 +288,8 @@ TEST_F(SequenceFolder, ParsecLayoutReadsBackTheCamerasInMetres) {
       cv::Mat grey;
       cv::cvtColor(readImage(seq, "images", cameras[c].name, f), grey, cv::COLOR_BGR2GRAY);
       ASSERT_TRUE(cv::imwrite((parsec / cv::format("CAM%d/image%04d.bmp", n, f)).string(), grey));
-      ASSERT_TRUE(cv::imwrite((parsec / cv::format("FG%d/image%04d.bmp", n, f)).string(), readImage(seq, "groundtruth/masks", cameras[c].name, f)));
+      const cv::Mat mask = readImage(seq, "groundtruth/masks", cameras[c].name, f);
+      ASSERT_TRUE(cv::imwrite((parsec / cv::format("FG%d/image%04d.bmp", n, f)).string(), mask));
     }
   }
   const Sequence sequence = Sequence::open(parsec);
@@ -458,7 +462,8 @@ TEST(SequenceCalibration, BouguetFilesReadBackAndNameTheLineOfWhatIsWrong) {
   EXPECT_ERROR_WITH(parseBouguetCalibration(withLine(good, 25, ""), "x.cal", "c"), "x.cal:25: 24 numbers, a Bouguet .cal file has 25");
   EXPECT_ERROR_WITH(parseBouguetCalibration(good + "1\r\n", "x.cal", "c"), "x.cal:26: more than 25 numbers");
   EXPECT_ERROR_WITH(parseBouguetCalibration(withLine(good, 2, "-584"), "x.cal", "c"), "x.cal:2: the focal length fy must be positive");
-  EXPECT_ERROR_WITH(parseBouguetCalibration(withLine(good, 11, "5"), "x.cal", "c"), "x.cal:11: Rc_ext (numbers 11 to 19) is not a rotation");
+  EXPECT_ERROR_WITH(parseBouguetCalibration(withLine(good, 11, "5"), "x.cal", "c"),
+                    "x.cal:11: Rc_ext (numbers 11 to 19) is not a rotation");
   EXPECT_ERROR_WITH(parseBouguetCalibration("", "x.cal", "c"), "x.cal:1: 0 numbers");
 }
 
@@ -575,7 +580,8 @@ TEST(SequenceData, ParsecBodytrackMatchesItsReadme) {
     for (std::size_t i = 0; i < pixels.size(); ++i) {
       const cv::Point pixel(static_cast<int>(std::lround(pixels[i].x)), static_cast<int>(std::lround(pixels[i].y)));
       ASSERT_TRUE(cv::Rect(0, 0, 640, 480).contains(pixel)) << camera.name << " " << pixels[i];
-      EXPECT_LE(pixels_off_mask.at<float>(pixel), most_pixels_off_mask[i]) << camera.name << " z = " << pelvis_column[i].z << " at " << pixels[i];
+      EXPECT_LE(pixels_off_mask.at<float>(pixel), most_pixels_off_mask[i])
+          << camera.name << " z = " << pelvis_column[i].z << " at " << pixels[i];
     }
     const cv::Mat image = sequence.image(c, 0);
     ASSERT_EQ(image.type(), CV_8UC3);
@@ -669,7 +675,8 @@ TEST(SequenceData, Pose2SimVideosSeekToTheFramesDecodedInOrder) {
     const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count() / 62;
     std::printf("[          ] %s: %.1f ms per frame decoded in order\n", in_order.cameras()[c].name.c_str(), ms);
     RecordProperty(in_order.cameras()[c].name + "_ms_per_frame", std::to_string(ms));
-    for (int f : visits) EXPECT_EQ(maxDifference(out_of_order.image(c, f), reference[f]), 0.0) << in_order.cameras()[c].name << " frame " << f;
+    for (int f : visits)
+      EXPECT_EQ(maxDifference(out_of_order.image(c, f), reference[f]), 0.0) << in_order.cameras()[c].name << " frame " << f;
   }
 }
 
