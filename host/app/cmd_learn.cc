@@ -109,6 +109,17 @@ void runLearn(const GlobalOptions& global, const LearnCli& cli) {
                       {"max_memory", std::to_string(cli.max_memory)},
                       {"seed", std::to_string(global.seed)}};
   motion::saveMotionModel(model, cli.output);
+  // The paper's state counts (734 at memory 5, 1722 at 10 on its ballet data), for these clusters.
+  std::vector<std::vector<int>> sequences;
+  for (const auto& take : takes) sequences.push_back(motion::collapseRuns(model.labels(take)));
+  std::string table;
+  for (const int memory : {1, 5, 10}) {
+    motion::VlmmOptions vlmm = options.vlmm;
+    vlmm.max_memory = memory;
+    table += fmt::format(" memory{}={}", memory,
+                         motion::Vlmm::learn(sequences, static_cast<int>(model.clusters.size()), vlmm).stateCount());
+  }
+  fmt::print("vlmm_states_by_memory{}\n", table);
   fmt::print("clusters={} vlmm_states={} memory={} frames={} train_logloss={:.4f} time_s={:.1f}\n", model.clusters.size(),
              model.vlmm.stateCount(), cli.max_memory, frames, bits / std::max<long long>(frames, 1), watch.seconds());
 }
