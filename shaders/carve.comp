@@ -1,8 +1,10 @@
 #version 450
-// The hierarchical colour visual hull (paper §5.2), one level per dispatch: see
+// The hierarchical colour visual hull (paper §5.2): a classify dispatch, then one level per
+// dispatch: see
 // pipelines/carve/carve_layout.h for the algorithm; pipelines/carve/carve_cpu.cc is the same
 // arithmetic on the CPU.
 #extension GL_GOOGLE_include_directive : require
+#extension GL_EXT_control_flow_attributes : require
 
 #include "pipelines/carve/carve_layout.h"
 
@@ -14,15 +16,12 @@ layout(std430, binding = CARVE_BINDING_BACKGROUND) readonly buffer Background { 
 layout(std430, binding = CARVE_BINDING_CELLS) buffer Cells { uint cells[]; };
 layout(std430, binding = CARVE_BINDING_STATE) buffer State { uint state[]; };
 layout(std430, binding = CARVE_BINDING_VOXELS) writeonly buffer Voxels { Voxel voxels[]; };
+layout(std430, binding = CARVE_BINDING_COUNTS) buffer Counts { uint counts[]; };
 layout(push_constant) uniform Push { CarveParams params; };
 
-const uint kEmpty = 0u, kPartial = 1u, kFull = 2u;
 
-bool project(CarveCamera c, vec3 p, out vec2 pixel) {
-  // Written out rather than dot(), in the CPU reference's order, so both round alike.
-  const float xc = c.row0.x * p.x + c.row0.y * p.y + c.row0.z * p.z + c.row0.w;
-  const float yc = c.row1.x * p.x + c.row1.y * p.y + c.row1.z * p.z + c.row1.w;
-  const float zc = c.row2.x * p.x + c.row2.y * p.y + c.row2.z * p.z + c.row2.w;
+// The pixel of a point in camera coordinates (OpenCV's distortion); false behind the camera.
+bool projectCamera(CarveCamera c, float xc, float yc, float zc, out vec2 pixel) {
   if (zc <= 1e-6) return false;
   const float x = xc / zc, y = yc / zc;
   const float r2 = x * x + y * y;
@@ -31,6 +30,14 @@ bool project(CarveCamera c, vec3 p, out vec2 pixel) {
   const float yd = y * radial + c.distortion.z * (r2 + 2.0 * y * y) + 2.0 * c.distortion.w * x * y;
   pixel = vec2(c.focal_centre.x * xd + c.focal_centre.z, c.focal_centre.y * yd + c.focal_centre.w);
   return true;
+}
+
+bool project(CarveCamera c, vec3 p, out vec2 pixel) {
+  // Written out rather than dot(), in the CPU reference's order, so both round alike.
+  const float xc = c.row0.x * p.x + c.row0.y * p.y + c.row0.z * p.z + c.row0.w;
+  const float yc = c.row1.x * p.x + c.row1.y * p.y + c.row1.z * p.z + c.row1.w;
+  const float zc = c.row2.x * p.x + c.row2.y * p.y + c.row2.z * p.z + c.row2.w;
+  return projectCamera(c, xc, yc, zc, pixel);
 }
 
 bool foreground(uint index) {
@@ -55,75 +62,112 @@ uvec3 decode(uint cell) {
 
 uint encode(uvec3 c) { return c.x | (c.y << CARVE_AXIS_BITS) | (c.z << (2 * CARVE_AXIS_BITS)); }
 
-vec3 cellLow(uint cell, float size) { return params.origin_voxel.xyz + vec3(decode(cell)) * size; }
+// A lattice point of a level: origin + index × size, the one formula every cell corner uses (so
+// corners shared by neighbouring cells are the same float point; the CPU reference alike).
+vec3 latticePoint(uvec3 index, float size) { return params.origin_voxel.xyz + vec3(index) * size; }
 
-// The pixel rectangle a cell's corners project to in one camera (x0, x1, y0, y1); false when
-// a corner is behind the camera (then the camera cannot judge the cell).
-bool footprint(CarveCamera camera, vec3 low, float size, out ivec4 rect) {
-  vec2 lo = vec2(1e30), hi = vec2(-1e30);
-  for (uint corner = 0u; corner < 8u; ++corner) {
-    vec2 pixel;
-    if (!project(camera, low + vec3(float(corner & 1u), float((corner >> 1) & 1u), float(corner >> 2)) * size, pixel)) return false;
-    lo = min(lo, pixel);
-    hi = max(hi, pixel);
-  }
+// The pixel rectangle (x0, x1, y0, y1) of projected corners' bounds lo..hi, clipped to the image.
+ivec4 pixelRect(CarveCamera camera, vec2 lo, vec2 hi) {
   const int width = int(camera.image.y), height = int(camera.image.z);
-  rect = ivec4(max(0, int(floor(lo.x + 0.5))), min(width - 1, int(floor(hi.x + 0.5))), max(0, int(floor(lo.y + 0.5))),
+  return ivec4(max(0, int(floor(lo.x + 0.5))), min(width - 1, int(floor(hi.x + 0.5))), max(0, int(floor(lo.y + 0.5))),
                min(height - 1, int(floor(hi.y + 0.5))));
-  return true;
 }
 
-uint cellCoverage(uint cell, uint level) {
+// The foreground pixels of an image rectangle (x0, x1, y0, y1, inclusive) from the camera's
+// column counts: two reads per column. Pixels outside the window count as background.
+uint foregroundCount(CarveCamera camera, ivec4 rect) {
+  const ivec4 window = ivec4(camera.window);
+  const int x0 = max(rect.x, window.x) - window.x, x1 = min(rect.y, window.x + window.z - 1) - window.x;
+  const int y0 = max(rect.z, window.y) - window.y, y1 = min(rect.w, window.y + window.w - 1) - window.y;
+  if (x0 > x1 || y0 > y1) return 0u;
+  const uint stride = camera.window.z;
+  const uint top = camera.image.w + uint(y0) * stride, bottom = camera.image.w + uint(y1 + 1) * stride;
+  uint sum = 0u;
+  for (uint x = uint(x0); x <= uint(x1); ++x) sum += counts[bottom + x] - counts[top + x];
+  return sum;
+}
+
+uint rectArea(ivec4 rect) { return uint((rect.y - rect.x + 1) * (rect.w - rect.z + 1)); }
+
+// 8 cells of a level tested together (the children of a cell the level before kept, or at
+// level 0 a block of coarse cells; `alive`: those to test): the 27 lattice points of their
+// corners are projected once per camera. A cell's footprint in a camera is the pixel rectangle
+// its corners project to; a camera with a corner behind it cannot judge the cell. Returns the
+// cells kept (bit c: cell first + (c & 1, c >> 1 & 1, c >> 2)) and in `full` those found full.
+// Above the finest level a cell is dropped when its footprint holds no foreground pixel in some
+// camera (or lies outside its image), and full when it holds only foreground pixels in every
+// camera; at the finest level it is kept when at least half of its footprint is foreground in
+// every camera that can judge it.
+uint testChildren(uvec3 first, uint level, uint alive, out uint full) {
+  const bool finest = level == params.coarse_dims.w;
   const float size = params.origin_voxel.w * float(1u << (params.coarse_dims.w - level));
-  const vec3 low = cellLow(cell, size);
-  bool all_full = true;
-  for (uint camera_index = 0u; camera_index < params.camera_count; ++camera_index) {
+  full = 255u;
+  for (uint camera_index = 0u; camera_index < params.camera_count && alive != 0u; ++camera_index) {
     const CarveCamera camera = cameras[camera_index];
-    ivec4 rect;
-    if (!footprint(camera, low, size, rect)) {
-      all_full = false;
-      continue;
+    // The rotation's products with the lattice's 3 coordinates per axis, shared by the 27
+    // points (project()'s arithmetic: ((r·x + r·y) + r·z) + t, the same products and sums).
+    vec3 along_x[3], along_y[3], along_z[3];
+    [[unroll]] for (uint i = 0u; i < 3u; ++i) {
+      const vec3 q = latticePoint(first + uvec3(i), size);
+      along_x[i] = vec3(camera.row0.x, camera.row1.x, camera.row2.x) * q.x;
+      along_y[i] = vec3(camera.row0.y, camera.row1.y, camera.row2.y) * q.y;
+      along_z[i] = vec3(camera.row0.z, camera.row1.z, camera.row2.z) * q.z;
     }
-    if (rect.x > rect.y || rect.z > rect.w) return kEmpty;  // outside this camera's image
-    const int width = int(camera.image.y);
-    bool any_foreground = false, any_background = false;
-    for (int y = rect.z; y <= rect.w && !(any_foreground && any_background); ++y)
-      for (int x = rect.x; x <= rect.y && !(any_foreground && any_background); ++x) {
-        const bool fg = foreground(camera.image.x + uint(y * width + x));
-        any_foreground = any_foreground || fg;
-        any_background = any_background || !fg;
+    const vec3 t = vec3(camera.row0.w, camera.row1.w, camera.row2.w);
+    vec2 points[27];
+    uint in_front = 0u;  // bit p: lattice point p projects
+    [[unroll]] for (uint p = 0u; p < 27u; ++p) {
+      const vec3 c = along_x[p % 3u] + along_y[(p / 3u) % 3u] + along_z[p / 9u] + t;
+      vec2 pixel = vec2(0.0);
+      if (projectCamera(camera, c.x, c.y, c.z, pixel)) in_front |= 1u << p;
+      points[p] = pixel;
+    }
+    [[unroll]] for (uint child = 0u; child < 8u; ++child) {
+      if ((alive & (1u << child)) == 0u) continue;
+      const uint base = (child & 1u) + 3u * ((child >> 1) & 1u) + 9u * (child >> 2);
+      vec2 lo = vec2(1e30), hi = vec2(-1e30);
+      bool judged = true;
+      [[unroll]] for (uint corner = 0u; corner < 8u; ++corner) {
+        const uint p = base + (corner & 1u) + 3u * ((corner >> 1) & 1u) + 9u * (corner >> 2);
+        judged = judged && (in_front & (1u << p)) != 0u;
+        lo = min(lo, points[p]);
+        hi = max(hi, points[p]);
       }
-    if (!any_foreground) return kEmpty;
-    all_full = all_full && !any_background;
+      if (!judged) {
+        full &= ~(1u << child);
+        continue;
+      }
+      const ivec4 rect = pixelRect(camera, lo, hi);
+      bool keep = rect.x <= rect.y && rect.z <= rect.w;
+      if (keep) {
+        const uint foreground_pixels = foregroundCount(camera, rect), area = rectArea(rect);
+        keep = finest ? 2u * foreground_pixels >= area : foreground_pixels != 0u;
+        if (foreground_pixels != area) full &= ~(1u << child);
+      }
+      if (!keep) alive &= ~(1u << child);
+    }
   }
-  return all_full ? kFull : kPartial;
+  full &= alive;
+  return alive;
 }
 
-// A finest voxel stays when at least half of its footprint is foreground in every camera that
-// can judge it.
-bool mostlyForeground(uint cell) {
-  const float size = params.origin_voxel.w;
-  const vec3 low = cellLow(cell, size);
-  for (uint camera_index = 0u; camera_index < params.camera_count; ++camera_index) {
-    const CarveCamera camera = cameras[camera_index];
-    ivec4 rect;
-    if (!footprint(camera, low, size, rect)) continue;
-    if (rect.x > rect.y || rect.z > rect.w) return false;
-    const int width = int(camera.image.y);
-    uint foreground_pixels = 0u, pixel_count = 0u;
-    for (int y = rect.z; y <= rect.w; ++y)
-      for (int x = rect.x; x <= rect.y; ++x) {
-        foreground_pixels += foreground(camera.image.x + uint(y * width + x)) ? 1u : 0u;
-        ++pixel_count;
-      }
-    if (2u * foreground_pixels < pixel_count) return false;
-  }
-  return true;
+// Slots for n cells kept by level `params.level` (one atomic per invocation, not per cell);
+// the next level's dispatch grows to cover them (so no pass between levels has to size it).
+// Slots from max_cells on are not stored (overflow).
+uint reserveCells(uint n) {
+  const uint slot = atomicAdd(state[CARVE_STATE_CELLS(params.level)], n);
+  if (slot + n > params.max_cells) state[CARVE_STATE_OVERFLOW] = 1u;
+  if (slot < params.max_cells) atomicMax(state[CARVE_STATE_NEXT_GROUPS(params.level)], (min(slot + n, params.max_cells) - 1u) / CARVE_GROUP_SIZE + 1u);
+  return slot;
 }
 
-void keepVoxel(uint cell) {
-  const bool full = (cell & CARVE_FULL_BIT) != 0u;
-  if (!full && !mostlyForeground(cell)) return;
+void storeCell(uint slot, uint cell) {
+  if (slot < params.max_cells) cells[(params.level % 2u) * params.max_cells + slot] = cell;
+}
+
+// A finest voxel's colour word (voxels' layout): the mean colour of the pixels its centre
+// projects to; 0 when it projects into no camera's image (then it is dropped).
+uint voxelColour(uint cell) {
   const vec3 centre = params.origin_voxel.xyz + (vec3(decode(cell)) + 0.5) * params.origin_voxel.w;
   uvec3 sum = uvec3(0u);
   uint seen = 0u;
@@ -138,60 +182,79 @@ void keepVoxel(uint cell) {
     sum += uvec3((value >> 16) & 255u, (value >> 8) & 255u, value & 255u);  // BGR → RGB
     ++seen;
   }
-  if (seen == 0u) return;
-  const uint slot = atomicAdd(state[CARVE_STATE_VOXELS], 1u);
-  if (slot >= params.max_voxels) {
-    state[CARVE_STATE_OVERFLOW] = 1u;
-    return;
-  }
+  if (seen == 0u) return 0u;
   const uvec3 mean = sum / seen;
-  voxels[slot] = Voxel(cell & ~CARVE_FULL_BIT, mean.x | (mean.y << 8) | (mean.z << 16) | (seen << 24), 0u, 0u);
+  return mean.x | (mean.y << 8) | (mean.z << 16) | (seen << 24);
 }
 
-// After level `level`: the next level runs 8 invocations per cell kept, and writes the list
-// this level read, so that list's count starts again from zero.
-void prepare() {
-  const uint kept = min(state[CARVE_STATE_COUNT(params.level % 2u)], params.max_cells);
-  state[CARVE_STATE_INDIRECT] = (8u * kept + CARVE_GROUP_SIZE - 1u) / CARVE_GROUP_SIZE;
-  state[CARVE_STATE_INDIRECT + 1u] = 1u;
-  state[CARVE_STATE_INDIRECT + 2u] = 1u;
-  state[CARVE_STATE_COUNT((params.level + 1u) % 2u)] = 0u;
+uint reserveVoxels(uint n) {
+  const uint slot = atomicAdd(state[CARVE_STATE_VOXELS], n);
+  if (slot + n > params.max_voxels) state[CARVE_STATE_OVERFLOW] = 1u;
+  return slot;
+}
+
+void storeVoxel(uint slot, uint cell, uint colour) {
+  if (slot < params.max_voxels) voxels[slot] = Voxel(cell, colour, 0u, 0u);
+}
+
+// One window column of one camera (gl_WorkGroupID.y): its pixels classified top to bottom,
+// table entry (column, row + 1) the count of foreground pixels in rows 0..row.
+void classifyColumn() {
+  const CarveCamera camera = cameras[gl_WorkGroupID.y];
+  const uint column = gl_GlobalInvocationID.x;
+  if (column >= camera.window.z) return;
+  const uint stride = camera.window.z;
+  uint pixel = camera.image.x + camera.window.y * camera.image.y + camera.window.x + column;
+  uint entry = camera.image.w + stride + column;
+  uint count = 0u;
+  for (uint row = 0u; row < camera.window.w; ++row) {
+    count += foreground(pixel) ? 1u : 0u;
+    counts[entry] = count;
+    pixel += camera.image.y;
+    entry += stride;
+  }
 }
 
 void main() {
-  if (params.mode == CARVE_MODE_PREPARE) {
-    if (gl_GlobalInvocationID.x == 0u) prepare();
+  if (params.mode == CARVE_MODE_CLASSIFY) {
+    classifyColumn();
     return;
   }
   const uint id = gl_GlobalInvocationID.x;
   const uint levels = params.coarse_dims.w;
-  uint cell;
+  uvec3 first;  // the first of the 8 cells to test
+  uint alive = 255u, full = 255u;
   if (params.level == 0u) {
-    const uvec3 dims = params.coarse_dims.xyz;
-    if (id >= dims.x * dims.y * dims.z) return;
-    cell = encode(uvec3(id % dims.x, (id / dims.x) % dims.y, id / (dims.x * dims.y)));
+    // Level 0 tests the coarse cells in blocks of 2 × 2 × 2, as if they were the children of a
+    // level above it (those past the grid's end left out).
+    const uvec3 dims = params.coarse_dims.xyz, blocks = (dims + 1u) / 2u;
+    if (id >= blocks.x * blocks.y * blocks.z) return;
+    first = 2u * uvec3(id % blocks.x, (id / blocks.x) % blocks.y, id / (blocks.x * blocks.y));
+    for (uint child = 0u; child < 8u; ++child)
+      if (any(greaterThanEqual(first + uvec3(child & 1u, (child >> 1) & 1u, child >> 2), dims))) alive &= ~(1u << child);
+    alive = testChildren(first, 0u, alive, full);
   } else {
-    const uint input_list = (params.level + 1u) % 2u;
-    const uint parent_index = id >> 3;
-    if (parent_index >= min(state[CARVE_STATE_COUNT(input_list)], params.max_cells)) return;
-    const uint parent = cells[input_list * params.max_cells + parent_index];
-    const uint child = id & 7u;
-    cell = encode(2u * decode(parent) + uvec3(child & 1u, (child >> 1) & 1u, child >> 2)) | (parent & CARVE_FULL_BIT);
+    if (id >= min(state[CARVE_STATE_CELLS(params.level - 1u)], params.max_cells)) return;
+    const uint parent = cells[((params.level + 1u) % 2u) * params.max_cells + id];
+    first = 2u * decode(parent);
+    if ((parent & CARVE_FULL_BIT) == 0u) alive = testChildren(first, params.level, alive, full);
   }
-  if (params.level == levels) {
-    keepVoxel(cell);
+  if (params.level < levels) {
+    if (alive == 0u) return;
+    uint slot = reserveCells(bitCount(alive));
+    for (uint child = 0u; child < 8u; ++child)
+      if ((alive & (1u << child)) != 0u)
+        storeCell(slot++, encode(first + uvec3(child & 1u, (child >> 1) & 1u, child >> 2)) | ((full & (1u << child)) != 0u ? CARVE_FULL_BIT : 0u));
     return;
   }
-  if ((cell & CARVE_FULL_BIT) == 0u) {
-    const uint coverage = cellCoverage(cell, params.level);
-    if (coverage == kEmpty) return;
-    if (coverage == kFull) cell |= CARVE_FULL_BIT;
+  uint colours[8];
+  uint kept = 0u;
+  for (uint child = 0u; child < 8u; ++child) {
+    colours[child] = (alive & (1u << child)) != 0u ? voxelColour(encode(first + uvec3(child & 1u, (child >> 1) & 1u, child >> 2))) : 0u;
+    if (colours[child] != 0u) kept |= 1u << child;
   }
-  const uint output_list = params.level % 2u;
-  const uint slot = atomicAdd(state[CARVE_STATE_COUNT(output_list)], 1u);
-  if (slot >= params.max_cells) {
-    state[CARVE_STATE_OVERFLOW] = 1u;
-    return;
-  }
-  cells[output_list * params.max_cells + slot] = cell;
+  if (kept == 0u) return;
+  uint slot = reserveVoxels(bitCount(kept));
+  for (uint child = 0u; child < 8u; ++child)
+    if ((kept & (1u << child)) != 0u) storeVoxel(slot++, encode(first + uvec3(child & 1u, (child >> 1) & 1u, child >> 2)), colours[child]);
 }

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <optional>
 
 #include <fmt/format.h>
 
@@ -51,6 +52,42 @@ CarveCamera packCamera(const vision::Camera& camera, std::uint32_t first_pixel) 
   return packed;
 }
 
+// The pixels a camera can be asked about: the bounding rectangle of what the grid's box projects
+// to, with a margin, clipped to the image (x0, y0, columns, rows). Every cell corner is a
+// lattice point inside the box, and the box's projection is bounded by the projections of its
+// edges, so sampling the 12 edges at the finest voxel spacing bounds every footprint (the margin
+// covers the curvature between samples and float rounding). The whole image when some of the
+// box is not in front of the camera.
+uvec4 classifiedWindow(const vision::Camera& camera, const CarveGrid& grid) {
+  const Eigen::Vector3d box = (grid.coarse.cast<double>() * grid.voxel * double(1 << grid.levels));
+  const int steps = (grid.coarse.maxCoeff() << grid.levels);
+  const uvec4 whole{0, 0, static_cast<std::uint32_t>(camera.width), static_cast<std::uint32_t>(camera.height)};
+  double u0 = 1e30, u1 = -1e30, v0 = 1e30, v1 = -1e30;
+  for (int corner = 0; corner < 8; ++corner) {
+    const Eigen::Vector3d p = grid.origin + Eigen::Vector3d(corner & 1, (corner >> 1) & 1, corner >> 2).cwiseProduct(box);
+    if ((camera.R * p + camera.t).z() < 0.05) return whole;
+  }
+  for (int edge = 0; edge < 12; ++edge) {
+    const int axis = edge / 4;  // the edge runs along `axis`; the other two coordinates are at 0 or 1
+    Eigen::Vector3d from = Eigen::Vector3d::Zero();
+    from[(axis + 1) % 3] = edge & 1;
+    from[(axis + 2) % 3] = (edge >> 1) & 1;
+    for (int s = 0; s <= steps; ++s) {
+      Eigen::Vector3d t = from;
+      t[axis] = double(s) / steps;
+      const std::optional<Eigen::Vector2d> pixel = camera.project(grid.origin + t.cwiseProduct(box));
+      if (!pixel) return whole;
+      u0 = std::min(u0, pixel->x()), u1 = std::max(u1, pixel->x()), v0 = std::min(v0, pixel->y()), v1 = std::max(v1, pixel->y());
+    }
+  }
+  constexpr double kMargin = 3;  // pixels
+  const int x0 = std::clamp(int(std::floor(u0 - kMargin)), 0, camera.width), x1 = std::clamp(int(std::ceil(u1 + kMargin)), -1, camera.width - 1);
+  const int y0 = std::clamp(int(std::floor(v0 - kMargin)), 0, camera.height), y1 = std::clamp(int(std::ceil(v1 + kMargin)), -1, camera.height - 1);
+  if (x0 > x1 || y0 > y1) return {0, 0, 0, 0};
+  return {static_cast<std::uint32_t>(x0), static_cast<std::uint32_t>(y0), static_cast<std::uint32_t>(x1 - x0 + 1),
+          static_cast<std::uint32_t>(y1 - y0 + 1)};
+}
+
 }  // namespace
 
 void VoxelCarver::configure(const std::vector<vision::Camera>& cameras, const CarveGrid& grid,
@@ -61,11 +98,15 @@ void VoxelCarver::configure(const std::vector<vision::Camera>& cameras, const Ca
   camera_models_ = cameras;
   cameras_.clear();
   background_.clear();
-  std::uint32_t first_pixel = 0;
+  std::uint32_t first_pixel = 0, first_entry = 0;
   for (std::size_t c = 0; c < cameras.size(); ++c) {
     const vision::Camera& camera = cameras[c];
     if (camera.width <= 0 || camera.height <= 0) throw Error(fmt::format("carve: camera {} has no image size", camera.name));
-    cameras_.push_back(packCamera(camera, first_pixel));
+    CarveCamera packed = packCamera(camera, first_pixel);
+    packed.window = classifiedWindow(camera, grid);
+    packed.image.w = first_entry;
+    first_entry += packed.window.z * (packed.window.w + 1);
+    cameras_.push_back(packed);
     first_pixel += static_cast<std::uint32_t>(camera.width * camera.height);
     if (backgrounds) {
       const vision::BackgroundModel& model = (*backgrounds)[c];

@@ -1,16 +1,12 @@
 #include "pipelines/carve/carve_cpu.h"
 
+#include <algorithm>
 #include <cmath>
 
 namespace pirouette::carve {
 namespace {
 
 enum class Coverage { kEmpty, kPartial, kFull };
-
-struct Pixel {
-  int x = 0, y = 0;
-  bool inside = false;
-};
 
 // OpenCV's projection (pinhole + k1 k2 p1 p2 k3), the shader's arithmetic.
 bool project(const CarveCamera& c, float px, float py, float pz, float& u, float& v) {
@@ -34,7 +30,8 @@ class Reference {
             const std::vector<BackgroundStats>& background)
       : p_(params), cameras_(cameras), pixels_(pixels), background_(background) {}
 
-  CarveResult run() const {
+  CarveResult run() {
+    buildTables();
     CarveResult result;
     std::vector<std::uint32_t> cells;
     const std::uint32_t levels = p_.coarse_dims.w;
@@ -101,13 +98,19 @@ class Reference {
   }
 
   // The pixel rectangle a cell's corners project to in one camera; false when a corner is
-  // behind the camera (then the camera cannot judge the cell).
-  bool footprint(const CarveCamera& camera, float x0, float y0, float z0, float size, int& px0, int& px1, int& py0, int& py1) const {
+  // behind the camera (then the camera cannot judge the cell). A corner is the lattice point
+  // origin + index × size, the one formula for every corner (the shader projects the lattice
+  // points that neighbouring cells share once).
+  bool footprint(const CarveCamera& camera, std::uint32_t cell, float size, int& px0, int& px1, int& py0, int& py1) const {
+    const std::uint32_t ix = cell & CARVE_AXIS_MASK, iy = (cell >> CARVE_AXIS_BITS) & CARVE_AXIS_MASK,
+                        iz = (cell >> (2 * CARVE_AXIS_BITS)) & CARVE_AXIS_MASK;
     float u_min = 1e30f, u_max = -1e30f, v_min = 1e30f, v_max = -1e30f;
     for (std::uint32_t corner = 0; corner < 8; ++corner) {
       float u, v;
-      if (!project(camera, x0 + float(corner & 1) * size, y0 + float((corner >> 1) & 1) * size, z0 + float(corner >> 2) * size, u, v))
-        return false;
+      const float px = p_.origin_voxel.x + float(ix + (corner & 1)) * size;
+      const float py = p_.origin_voxel.y + float(iy + ((corner >> 1) & 1)) * size;
+      const float pz = p_.origin_voxel.z + float(iz + (corner >> 2)) * size;
+      if (!project(camera, px, py, pz, u, v)) return false;
       u_min = std::min(u_min, u), u_max = std::max(u_max, u), v_min = std::min(v_min, v), v_max = std::max(v_max, v);
     }
     const int width = int(camera.image.y), height = int(camera.image.z);
@@ -116,29 +119,50 @@ class Reference {
     return true;
   }
 
+  // Each camera's column counts over its window: entry (i, j) = the foreground pixels among
+  // the first j window rows of window column i (as the shader's classify pass writes them).
+  void buildTables() {
+    tables_.clear();
+    for (const CarveCamera& camera : cameras_) {
+      const std::uint32_t columns = camera.window.z, rows = camera.window.w;
+      std::vector<std::uint32_t> table(std::size_t{columns} * (rows + 1), 0u);
+      for (std::uint32_t j = 0; j < rows; ++j)
+        for (std::uint32_t i = 0; i < columns; ++i) {
+          const std::uint32_t pixel = camera.image.x + (camera.window.y + j) * camera.image.y + camera.window.x + i;
+          table[(j + 1) * columns + i] = table[j * columns + i] + (foreground(pixel) ? 1u : 0u);
+        }
+      tables_.push_back(std::move(table));
+    }
+  }
+
+  // The foreground pixels of an image rectangle (inclusive bounds) from camera c's column
+  // counts; pixels outside the window count as background.
+  std::uint32_t foregroundCount(std::size_t c, int px0, int px1, int py0, int py1) const {
+    const CarveCamera& camera = cameras_[c];
+    const int wx = int(camera.window.x), wy = int(camera.window.y);
+    const int x0 = std::max(px0, wx) - wx, x1 = std::min(px1, wx + int(camera.window.z) - 1) - wx;
+    const int y0 = std::max(py0, wy) - wy, y1 = std::min(py1, wy + int(camera.window.w) - 1) - wy;
+    if (x0 > x1 || y0 > y1) return 0;
+    const std::uint32_t* top = tables_[c].data() + std::size_t(y0) * camera.window.z;
+    const std::uint32_t* bottom = tables_[c].data() + std::size_t(y1 + 1) * camera.window.z;
+    std::uint32_t sum = 0;
+    for (int x = x0; x <= x1; ++x) sum += bottom[x] - top[x];
+    return sum;
+  }
+
   Coverage cellCoverage(std::uint32_t cell, std::uint32_t level, std::uint32_t levels) const {
     const float size = p_.origin_voxel.w * float(1u << (levels - level));
-    const float x0 = p_.origin_voxel.x + float(cell & CARVE_AXIS_MASK) * size;
-    const float y0 = p_.origin_voxel.y + float((cell >> CARVE_AXIS_BITS) & CARVE_AXIS_MASK) * size;
-    const float z0 = p_.origin_voxel.z + float((cell >> (2 * CARVE_AXIS_BITS)) & CARVE_AXIS_MASK) * size;
     bool all_full = true;
-    for (const CarveCamera& camera : cameras_) {
+    for (std::size_t c = 0; c < cameras_.size(); ++c) {
       int px0, px1, py0, py1;
-      if (!footprint(camera, x0, y0, z0, size, px0, px1, py0, py1)) {
+      if (!footprint(cameras_[c], cell, size, px0, px1, py0, py1)) {
         all_full = false;
         continue;
       }
       if (px0 > px1 || py0 > py1) return Coverage::kEmpty;  // outside this camera's image
-      const int width = int(camera.image.y);
-      bool any_foreground = false, any_background = false;
-      for (int y = py0; y <= py1 && !(any_foreground && any_background); ++y)
-        for (int x = px0; x <= px1 && !(any_foreground && any_background); ++x) {
-          const bool fg = foreground(camera.image.x + std::uint32_t(y * width + x));
-          any_foreground |= fg;
-          any_background |= !fg;
-        }
-      if (!any_foreground) return Coverage::kEmpty;
-      all_full = all_full && !any_background;
+      const std::uint32_t foreground_pixels = foregroundCount(c, px0, px1, py0, py1);
+      if (foreground_pixels == 0) return Coverage::kEmpty;
+      all_full = all_full && foreground_pixels == std::uint32_t((px1 - px0 + 1) * (py1 - py0 + 1));
     }
     return all_full ? Coverage::kFull : Coverage::kPartial;
   }
@@ -147,21 +171,11 @@ class Reference {
   // that can judge it.
   bool mostlyForeground(std::uint32_t cell) const {
     const float size = p_.origin_voxel.w;
-    const float x0 = p_.origin_voxel.x + float(cell & CARVE_AXIS_MASK) * size;
-    const float y0 = p_.origin_voxel.y + float((cell >> CARVE_AXIS_BITS) & CARVE_AXIS_MASK) * size;
-    const float z0 = p_.origin_voxel.z + float((cell >> (2 * CARVE_AXIS_BITS)) & CARVE_AXIS_MASK) * size;
-    for (const CarveCamera& camera : cameras_) {
+    for (std::size_t c = 0; c < cameras_.size(); ++c) {
       int px0, px1, py0, py1;
-      if (!footprint(camera, x0, y0, z0, size, px0, px1, py0, py1)) continue;
+      if (!footprint(cameras_[c], cell, size, px0, px1, py0, py1)) continue;
       if (px0 > px1 || py0 > py1) return false;
-      const int width = int(camera.image.y);
-      std::uint32_t foreground_pixels = 0, pixels = 0;
-      for (int y = py0; y <= py1; ++y)
-        for (int x = px0; x <= px1; ++x) {
-          foreground_pixels += foreground(camera.image.x + std::uint32_t(y * width + x)) ? 1u : 0u;
-          ++pixels;
-        }
-      if (2 * foreground_pixels < pixels) return false;
+      if (2 * foregroundCount(c, px0, px1, py0, py1) < std::uint32_t((px1 - px0 + 1) * (py1 - py0 + 1))) return false;
     }
     return true;
   }
@@ -197,6 +211,7 @@ class Reference {
   const std::vector<CarveCamera>& cameras_;
   const std::vector<std::uint32_t>& pixels_;
   const std::vector<BackgroundStats>& background_;
+  std::vector<std::vector<std::uint32_t>> tables_;  // per camera: window columns × (rows + 1)
 };
 
 }  // namespace

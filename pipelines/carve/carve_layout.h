@@ -1,20 +1,38 @@
 // Buffers of the carve pass (hierarchical colour visual hull, paper §5.2), shared by
 // shaders/carve.comp and the host classes.
 //
-// Level 0 tests every coarse cell of the grid; each level after it tests the 8 children of
-// the cells the level before kept, down to the finest voxels. A cell is tested in every camera
-// against the pixels of its projected footprint, each classified on the spot (background
-// model or given silhouette): no foreground pixel in some camera → the cell is empty and
-// dropped; only foreground pixels in every camera → full (its children are kept untested);
-// otherwise it is subdivided. A finest voxel is kept when at least half of its footprint is
-// foreground in every camera (or its parent was full), and gets the mean colour of the pixels
-// its centre projects to. (The footprint's majority rather than the centre's pixel alone: a
-// voxel straddling a silhouette's edge is decided by how much of it is inside.)
+// First the pixels: in each camera, only those inside its window (the rectangle the whole grid
+// projects to, with a margin; pixels nobody looks at are never classified) are classified
+// once per frame as foreground or background (background model or given silhouette), one
+// invocation per window column, top to bottom, into a table of column counts: entry
+// (column, row) counts the foreground pixels of that column's first `row` window rows (row 0 is
+// zero, written once at allocation). A rectangle's foreground count is then two reads per
+// column it spans (a footprint spans a few columns: 2–3 for a 2 cm voxel at 320×240, ~12 for a
+// 16 cm cell), with no second pass over the image.
+//
+// Then the hierarchy. Level 0 tests every coarse cell of the grid; each level after it tests
+// the 8 children of each cell the level before kept. One invocation tests 8 cells together (a
+// parent's children, or at level 0 a block of 2 × 2 × 2 coarse cells) and projects the 27
+// lattice points of their corners once per camera.
+// A cell's footprint in a camera is the pixel rectangle its corners project to; its foreground
+// count comes from the table (pixels outside the window count as background: the window is made
+// wide enough that no footprint reaches past it). No foreground pixel in some camera → the
+// cell is empty and dropped; only foreground pixels in every camera → full (its children are
+// kept untested); otherwise it is subdivided. A finest voxel is kept when at least half of its
+// footprint is foreground in every camera (or its parent was full), and gets the mean colour of
+// the pixels its centre projects to. (The footprint's majority rather than the centre's pixel
+// alone: a voxel straddling a silhouette's edge is decided by how much of it is inside.)
+//
+// Dispatches per frame: classify, then one per level (1 + levels below the coarse one + 1),
+// all in one command buffer. Each level sizes the next one's indirect dispatch as it keeps
+// cells (atomicMax of the groups needed), so nothing runs between levels.
 //
 // Binding 0: cameras. 1: pixels, RGBA8 per pixel, all cameras one after another, with the
 // given silhouette in alpha (255 = foreground). 2: background statistics per pixel (same
-// order). 3: two cell lists (ping-pong, CARVE_MAX_CELLS each). 4: counters and the indirect
-// dispatch size of the next level. 5: voxels out.
+// order). 3: two cell lists (ping-pong, max_cells each: level l writes list l % 2). 4:
+// counters, and per level the cells it kept and the next level's indirect dispatch size. 5:
+// voxels out. 6: the column-count tables, one uint per entry, window columns × (window rows +
+// 1) per camera, row-major, cameras one after another.
 #ifndef PIROUETTE_PIPELINES_CARVE_LAYOUT_H
 #define PIROUETTE_PIPELINES_CARVE_LAYOUT_H  // include guard, not #pragma once: GLSL includes this too
 #include "pipelines/shared_layout.h"
@@ -26,21 +44,23 @@
 #define CARVE_BINDING_CELLS 3
 #define CARVE_BINDING_STATE 4
 #define CARVE_BINDING_VOXELS 5
-#define CARVE_BINDINGS 6
+#define CARVE_BINDING_COUNTS 6
+#define CARVE_BINDINGS 7
 
 // A cell: x | y << 10 | z << 20 in units of its level's cell size, bit 30 = full.
 #define CARVE_AXIS_BITS 10
 #define CARVE_AXIS_MASK 1023u
 #define CARVE_FULL_BIT (1u << 30)
 
-#define CARVE_MODE_TEST 0u     // test the cells of `level`
-#define CARVE_MODE_PREPARE 1u  // one invocation: size the next level's dispatch
+#define CARVE_MODE_TEST 0u      // test the cells of `level` (level > 0: the children of level − 1's cells)
+#define CARVE_MODE_CLASSIFY 1u  // groups (window columns / CARVE_GROUP_SIZE, cameras): column counts
+#define CARVE_MAX_LEVELS 8u     // levels below the coarse one, at most
 
 // Binding 4 as words (GLSL atomics want plain uints); CarveState below is the same memory.
-#define CARVE_STATE_COUNT(list) (list)  // cells in list 0 / 1
-#define CARVE_STATE_VOXELS 2u
-#define CARVE_STATE_OVERFLOW 3u
-#define CARVE_STATE_INDIRECT 4u         // x, y, z groups of the next level (16-byte offset)
+#define CARVE_STATE_VOXELS 0u
+#define CARVE_STATE_OVERFLOW 1u
+#define CARVE_STATE_CELLS(level) (4u + 4u * (level))        // cells level `level` kept
+#define CARVE_STATE_NEXT_GROUPS(level) (5u + 4u * (level))  // x groups of level + 1 (then y = z = 1)
 
 PIROUETTE_SHARED_BEGIN(carve)
 
@@ -51,11 +71,13 @@ struct CarveCamera {
   vec4 row1;          // R row 1, w = t.y
   vec4 row2;          // R row 2, w = t.z
   vec4 extra;         // k3, unused ×3
-  uvec4 image;        // first pixel's index in binding 1, width, height, unused
+  uvec4 image;        // first pixel's index in binding 1, width, height, first entry in binding 6
+  uvec4 window;       // the classified pixels: first column, first row, columns, rows
 };
-PIROUETTE_CHECK_SIZE(CarveCamera, 112)
+PIROUETTE_CHECK_SIZE(CarveCamera, 128)
 PIROUETTE_CHECK_OFFSET(CarveCamera, row0, 32)
 PIROUETTE_CHECK_OFFSET(CarveCamera, image, 96)
+PIROUETTE_CHECK_OFFSET(CarveCamera, window, 112)
 
 struct BackgroundStats {
   vec4 mean;       // E (B, G, R), unused
@@ -82,11 +104,20 @@ struct CarveParams {
 PIROUETTE_CHECK_SIZE(CarveParams, 80)
 PIROUETTE_CHECK_OFFSET(CarveParams, chroma_threshold, 48)
 
-struct CarveState {
-  uvec4 counts;    // cells in list 0, cells in list 1, voxels, overflow (1: a list or the voxels were full)
-  uvec4 indirect;  // the next level's dispatch: groups x, y, z, unused
+struct CarveLevelState {
+  uint cells;     // cells the level kept (may pass max_cells: then only max_cells were stored)
+  uint groups_x;  // the next level's indirect dispatch: x, y, z groups (y = z = 1)
+  uint groups_y;
+  uint groups_z;
 };
-PIROUETTE_CHECK_SIZE(CarveState, 32)
+PIROUETTE_CHECK_SIZE(CarveLevelState, 16)
+
+struct CarveState {
+  uvec4 counts;  // voxels, overflow (1: a list or the voxels were full), unused ×2
+  CarveLevelState levels[CARVE_MAX_LEVELS];
+};
+PIROUETTE_CHECK_SIZE(CarveState, 16 + 16 * CARVE_MAX_LEVELS)
+PIROUETTE_CHECK_OFFSET(CarveState, levels, 16)
 
 struct Voxel {
   uint cell;    // finest-level cell (x | y << 10 | z << 20)

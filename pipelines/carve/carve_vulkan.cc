@@ -3,6 +3,10 @@
 #include <algorithm>
 #include <cstring>
 
+#include <fmt/format.h>
+
+#include "core/error.h"
+
 namespace pirouette::carve {
 namespace {
 
@@ -27,12 +31,15 @@ CarveVulkan::CarveVulkan(std::shared_ptr<const gpu::Context> context)
   camera.focal_centre = {1, 1, 0, 0};
   camera.row0 = {1, 0, 0, 0}, camera.row1 = {0, 1, 0, 0}, camera.row2 = {0, 0, 1, 0};
   camera.image = {0, 1, 1, 0};
+  camera.window = {0, 0, 1, 1};
   setInputs(params, {camera}, {0xff000000u}, {});
   run();
 }
 
 void CarveVulkan::upload(bool static_inputs_changed) {
   if (static_inputs_changed || !buffers_ || buffers_->pixels.bytes() < pixels_.size() * sizeof(std::uint32_t)) {
+    std::size_t entries = 1;
+    for (const CarveCamera& camera : cameras_) entries = std::max<std::size_t>(entries, camera.image.w + camera.window.z * (camera.window.w + 1));
     buffers_.reset();
     buffers_.emplace(Buffers{
         gpu::Buffer(*context_, cameras_.size() * sizeof(CarveCamera), gpu::BufferRole::kInput),
@@ -40,13 +47,17 @@ void CarveVulkan::upload(bool static_inputs_changed) {
         gpu::Buffer(*context_, std::max<std::size_t>(background_.size(), 1) * sizeof(BackgroundStats), gpu::BufferRole::kInput),
         gpu::Buffer(*context_, 2 * std::size_t{params_.max_cells} * sizeof(std::uint32_t), gpu::BufferRole::kInput),
         gpu::Buffer(*context_, sizeof(CarveState), gpu::BufferRole::kReadback),
-        gpu::Buffer(*context_, std::size_t{params_.max_voxels} * sizeof(Voxel), gpu::BufferRole::kReadback)});
+        gpu::Buffer(*context_, std::size_t{params_.max_voxels} * sizeof(Voxel), gpu::BufferRole::kReadback),
+        gpu::Buffer(*context_, entries * sizeof(std::uint32_t), gpu::BufferRole::kInput)});
+    // The tables' row 0 stays zero: the shader never writes it.
+    std::memset(buffers_->counts.view<std::uint32_t>(entries).data(), 0, entries * sizeof(std::uint32_t));
     pipeline_.bind(CARVE_BINDING_CAMERAS, buffers_->cameras);
     pipeline_.bind(CARVE_BINDING_PIXELS, buffers_->pixels);
     pipeline_.bind(CARVE_BINDING_BACKGROUND, buffers_->background);
     pipeline_.bind(CARVE_BINDING_CELLS, buffers_->cells);
     pipeline_.bind(CARVE_BINDING_STATE, buffers_->state);
     pipeline_.bind(CARVE_BINDING_VOXELS, buffers_->voxels);
+    pipeline_.bind(CARVE_BINDING_COUNTS, buffers_->counts);
     copyInto(buffers_->cameras, cameras_);
     copyInto(buffers_->background, background_);
   }
@@ -54,32 +65,39 @@ void CarveVulkan::upload(bool static_inputs_changed) {
 }
 
 CarveResult CarveVulkan::evaluate() {
-  buffers_->state.view<CarveState>(1)[0] = CarveState{};
-  const std::uint32_t coarse = params_.coarse_dims.x * params_.coarse_dims.y * params_.coarse_dims.z;
+  const std::uint32_t levels = params_.coarse_dims.w;
+  if (levels > CARVE_MAX_LEVELS) throw Error(fmt::format("carve: {} levels below the coarse one (at most {})", levels, CARVE_MAX_LEVELS));
+  CarveState& initial = buffers_->state.view<CarveState>(1)[0];
+  initial = CarveState{};
+  for (CarveLevelState& level : initial.levels) level.groups_y = level.groups_z = 1;
+  // Level 0: one invocation per block of 2 × 2 × 2 coarse cells.
+  const std::uint32_t blocks = ((params_.coarse_dims.x + 1) / 2) * ((params_.coarse_dims.y + 1) / 2) * ((params_.coarse_dims.z + 1) / 2);
+  std::uint32_t columns = 1;
+  for (const CarveCamera& camera : cameras_) columns = std::max(columns, camera.window.z);
+  const auto groups = [](std::uint32_t n) { return (n + CARVE_GROUP_SIZE - 1) / CARVE_GROUP_SIZE; };
   batch_.begin();
   batch_.beginStage("carve");
   CarveParams params = params_;
+  params.mode = CARVE_MODE_CLASSIFY;
+  batch_.dispatch(pipeline_, gpu::CommandBatch::bytesOf(params), groups(columns), static_cast<std::uint32_t>(cameras_.size()));
   params.mode = CARVE_MODE_TEST;
-  params.level = 0;
-  batch_.dispatch(pipeline_, gpu::CommandBatch::bytesOf(params), (coarse + CARVE_GROUP_SIZE - 1) / CARVE_GROUP_SIZE);
-  for (std::uint32_t level = 1; level <= params_.coarse_dims.w; ++level) {
+  for (std::uint32_t level = 0; level <= levels; ++level) {
     batch_.barrier();
-    params.mode = CARVE_MODE_PREPARE;
-    params.level = level - 1;
-    batch_.dispatch(pipeline_, gpu::CommandBatch::bytesOf(params), 1);
-    batch_.barrier();
-    params.mode = CARVE_MODE_TEST;
     params.level = level;
-    batch_.dispatchIndirect(pipeline_, gpu::CommandBatch::bytesOf(params), buffers_->state, offsetof(CarveState, indirect));
+    if (level == 0)
+      batch_.dispatch(pipeline_, gpu::CommandBatch::bytesOf(params), groups(blocks));
+    else
+      batch_.dispatchIndirect(pipeline_, gpu::CommandBatch::bytesOf(params), buffers_->state,
+                              offsetof(CarveState, levels) + (level - 1) * sizeof(CarveLevelState) + offsetof(CarveLevelState, groups_x));
   }
   batch_.endStage();
   batch_.submitAndWait();
   const CarveState state = buffers_->state.view<CarveState>(1)[0];
   CarveResult result;
-  const std::uint32_t count = std::min(state.counts.z, params_.max_voxels);
+  const std::uint32_t count = std::min(state.counts.x, params_.max_voxels);
   const auto voxels = buffers_->voxels.view<Voxel>(count);
   result.voxels.assign(voxels.begin(), voxels.end());
-  result.overflow = state.counts.w != 0;
+  result.overflow = state.counts.y != 0;
   return result;
 }
 

@@ -10,9 +10,9 @@
 
 namespace pirouette::carve {
 
-// shaders/carve.comp: one dispatch per level, the levels after the first sized by the device
-// itself (indirect dispatch), all in one command buffer, one submit, no read-back between
-// levels.
+// shaders/carve.comp: one dispatch classifies the pixels into each camera's column counts, then
+// one dispatch per level, the levels after the first sized by the device itself (indirect
+// dispatch), all in one command buffer, one submit, no read-back between levels.
 class CarveVulkan final : public VoxelCarver {
  public:
   // Creates the pipeline and runs a one-voxel carve, so lavapipe compiles the shader at
@@ -21,7 +21,7 @@ class CarveVulkan final : public VoxelCarver {
 
   std::string name() const override { return "vulkan"; }
   std::vector<StageTiming> timings() const override { return batch_.stageTimings(); }
-  int dispatchesPerFrame() const { return 1 + 2 * static_cast<int>(params_.coarse_dims.w); }
+  int dispatchesPerFrame() const { return 2 + static_cast<int>(params_.coarse_dims.w); }
 
  protected:
   void upload(bool static_inputs_changed) override;
@@ -35,6 +35,7 @@ class CarveVulkan final : public VoxelCarver {
     gpu::Buffer cells;
     gpu::Buffer state;
     gpu::Buffer voxels;
+    gpu::Buffer counts;
   };
 
   std::shared_ptr<const gpu::Context> context_;  // outlives the members below

@@ -145,6 +145,40 @@ TEST_F(CarveParity, ACarveBiggerThanItsBuffersSaysSoOnBothBackends) {
   EXPECT_TRUE(vulkan.carve(images, masks).overflow);
 }
 
+// Only the pixels inside each camera's window (what the grid projects to) are classified; the
+// window must hold every footprint, so classifying whole images changes no voxel.
+TEST(Carve, TheClassifiedWindowsHoldEveryFootprint) {
+  PIROUETTE_FRESH_SEED(seed);
+  std::mt19937_64 rng(seed);
+  cv::theRNG().state = seed;
+  const auto cameras = ringOfCameras(4, 200, 150, rng);
+  std::vector<cv::Mat> images, masks;
+  for (const auto& camera : cameras) {
+    images.push_back(noiseImage(camera.width, camera.height));
+    // The blobs plus sparse speckle everywhere, outside the windows too.
+    cv::Mat speckle(camera.height, camera.width, CV_8UC1);
+    cv::randu(speckle, cv::Scalar(0), cv::Scalar(256));
+    masks.push_back(blobMask(camera, rng) | (speckle > 240));
+  }
+  CarveCpu windowed;
+  windowed.configure(cameras, CarveGrid::fit(kVolume, 0.03), nullptr);
+  const CarveResult reference = windowed.carve(images, masks);
+  std::vector<CarveCamera> whole = windowed.cameras();
+  std::uint32_t first_entry = 0;
+  for (CarveCamera& camera : whole) {
+    EXPECT_LT(camera.window.z * camera.window.w, camera.image.y * camera.image.z) << "the volume does not fill the image";
+    camera.window = {0, 0, camera.image.y, camera.image.z};
+    camera.image.w = first_entry;
+    first_entry += camera.window.z * (camera.window.w + 1);
+  }
+  CarveCpu unwindowed;
+  unwindowed.setInputs(windowed.params(), whole, windowed.pixels(), windowed.background());
+  const CarveResult actual = unwindowed.run();
+  EXPECT_GT(reference.voxels.size(), 50u);
+  ASSERT_EQ(reference.voxels.size(), actual.voxels.size());
+  for (std::size_t v = 0; v < actual.voxels.size(); ++v) EXPECT_EQ(reference.voxels[v].cell, actual.voxels[v].cell);
+}
+
 TEST(Carve, BadInputsAreClearErrors) {
   std::mt19937_64 rng(1);
   const auto cameras = ringOfCameras(2, 64, 48, rng);
