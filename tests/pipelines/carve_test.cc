@@ -13,7 +13,10 @@
 #include "pipelines/carve/carve.h"
 #include "pipelines/carve/carve_cpu.h"
 #include "pipelines/carve/carve_vulkan.h"
+#include "io/sequence.h"
+#include "pipelines/carve/observe.h"
 #include "support/parity.h"
+#include "support/shared_data.h"
 #include "support/test_seed.h"
 
 namespace pirouette::carve {
@@ -272,6 +275,35 @@ TEST(CarveStudio, TheHullHoldsTheBodyAndMoreCamerasCarveItTighter) {
   // A visual hull is the body plus what no camera can rule out: fewer with more cameras.
   EXPECT_GT(eight.precision, four.precision);
   EXPECT_GT(four.precision, 0.3);
+}
+
+// PARSEC bodytrack with its own FG masks: the hull projected back into the cameras overlaps the
+// masks. At 2 cm the mean IoU is 0.786 (0.764–0.814 per camera); at 1 cm 0.811.
+TEST(CarveRealData, ParsecHullMatchesItsMasks) {
+  const auto folder = testing::sharedDataDir() / "multiview" / "parsec-bodytrack" / "sequenceB_4";
+  PIROUETTE_REQUIRE_SHARED_DATA(folder);
+  const io::Sequence sequence = io::Sequence::open(folder);
+  for (const double voxel : {0.02, 0.01}) {
+    const Observation observation = observe(sequence, voxel);
+    ASSERT_TRUE(observation.silhouettes);
+    CarveCpu carver;
+    for (int frame = 0; frame < sequence.frameCount(); frame += voxel < 0.015 ? 3 : 1) {
+      const CarveResult hull = carveFrame(carver, sequence, observation, frame);
+      ASSERT_FALSE(hull.overflow);
+      double sum = 0.0;
+      for (std::size_t c = 0; c < sequence.cameras().size(); ++c) {
+        const cv::Mat projected = hullSilhouette(observation.grid, hull.voxels, sequence.cameras()[c]);
+        const cv::Mat mask = sequence.mask(static_cast<int>(c), frame);
+        const double iou = double(cv::countNonZero(projected & mask)) / cv::countNonZero(projected | mask);
+        EXPECT_GE(iou, 0.75) << "voxel " << voxel << " frame " << frame << " camera " << c;
+        sum += iou;
+      }
+      const double mean = sum / sequence.cameras().size();
+      std::printf("PARSEC frame %d, %.0f cm voxels: mean mask IoU %.3f\n", frame, voxel * 100, mean);
+      // The 0.8 holds at 1 cm; at 2 cm the hull's own voxel size costs ~0.015.
+      EXPECT_GE(mean, voxel < 0.015 ? 0.8 : 0.775) << "voxel " << voxel << " frame " << frame;
+    }
+  }
 }
 
 }  // namespace
