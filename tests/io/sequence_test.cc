@@ -25,6 +25,7 @@
 #include "io/render_sequence.h"
 #include "io/rig.h"
 #include "support/mutate.h"
+#include "support/opencv_projection.h"
 #include "support/shared_data.h"
 #include "support/test_seed.h"
 
@@ -59,17 +60,6 @@ void expectSameCamera(const vision::Camera& actual, const vision::Camera& expect
   EXPECT_LT((actual.R - expected.R).cwiseAbs().maxCoeff(), tolerance) << actual.name;
   EXPECT_LT((actual.t - expected.t).cwiseAbs().maxCoeff(), tolerance) << actual.name;
   for (int i = 0; i < 5; ++i) EXPECT_NEAR(actual.distortion[i], expected.distortion[i], tolerance) << actual.name << " dist " << i;
-}
-
-std::vector<cv::Point2d> projectWithOpenCv(const vision::Camera& camera, const std::vector<cv::Point3d>& points) {
-  cv::Mat K, R, t, rvec;
-  cv::eigen2cv(camera.K, K);
-  cv::eigen2cv(camera.R, R);
-  cv::eigen2cv(camera.t, t);
-  cv::Rodrigues(R, rvec);
-  std::vector<cv::Point2d> pixels;
-  cv::projectPoints(points, rvec, t, K, std::vector<double>(camera.distortion.begin(), camera.distortion.end()), pixels);
-  return pixels;
 }
 
 void writeText(const fs::path& path, const std::string& text) {
@@ -576,7 +566,7 @@ TEST(SequenceData, ParsecBodytrackMatchesItsReadme) {
     cv::Mat outside_mask, pixels_off_mask;  // distance to the nearest silhouette pixel
     cv::bitwise_not(sequence.mask(c, 0), outside_mask);
     cv::distanceTransform(outside_mask, pixels_off_mask, cv::DIST_L2, cv::DIST_MASK_PRECISE);
-    const auto pixels = projectWithOpenCv(camera, pelvis_column);
+    const auto pixels = testing::projectWithOpenCv(camera, pelvis_column);
     for (std::size_t i = 0; i < pixels.size(); ++i) {
       const cv::Point pixel(static_cast<int>(std::lround(pixels[i].x)), static_cast<int>(std::lround(pixels[i].y)));
       ASSERT_TRUE(cv::Rect(0, 0, 640, 480).contains(pixel)) << camera.name << " " << pixels[i];
@@ -646,7 +636,7 @@ TEST(SequenceData, Pose2SimDemoMatchesItsReadme) {
     EXPECT_GT(camera.centre().z(), 1.6) << camera.name << ": the README has the cameras 1.7 to 2.1 m high";
     EXPECT_LT(camera.centre().z(), 2.2) << camera.name;
     for (const auto& [name, point] : keypoints) EXPECT_GT(camera.toCamera({point.x, point.y, point.z}).z(), 1.0) << name;
-    const auto pixels = projectWithOpenCv(camera, points);
+    const auto pixels = testing::projectWithOpenCv(camera, points);
     for (const cv::Point2d& p : pixels)
       EXPECT_TRUE(p.x >= 0 && p.x < camera.width && p.y >= 0 && p.y < camera.height) << camera.name << " " << p;
     // Upright in every (portrait) view: the head above the ankles.

@@ -11,6 +11,7 @@
 #include <opencv2/core/eigen.hpp>
 
 #include "core/error.h"
+#include "support/opencv_projection.h"
 #include "support/test_seed.h"
 
 namespace pirouette::vision {
@@ -28,14 +29,7 @@ Camera randomCamera(std::mt19937_64& rng, const std::string& name) {
 std::vector<cv::Point2d> openCvProjection(const Camera& camera, const std::vector<Eigen::Vector3d>& points) {
   std::vector<cv::Point3d> object;
   for (const auto& p : points) object.emplace_back(p.x(), p.y(), p.z());
-  cv::Mat K, R, t, rvec;
-  cv::eigen2cv(camera.K, K);
-  cv::eigen2cv(camera.R, R);
-  cv::eigen2cv(camera.t, t);
-  cv::Rodrigues(R, rvec);
-  std::vector<cv::Point2d> pixels;
-  cv::projectPoints(object, rvec, t, K, std::vector<double>(camera.distortion.begin(), camera.distortion.end()), pixels);
-  return pixels;
+  return testing::projectWithOpenCv(camera, object);
 }
 
 TEST(Camera, ProjectionMatchesOpenCv) {
