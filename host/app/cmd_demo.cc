@@ -86,7 +86,7 @@ void runDemo(const GlobalOptions& global, const DemoOptions& demo) {
 }  // namespace
 
 void addDemoCommand(CLI::App& app, const GlobalOptions& options) {
-  auto* command = app.add_subcommand("demo", "Run the main job on the built-in default");
+  auto* command = app.add_subcommand("demo", "Evaluate one built-in particle batch (the last step of `make demo`)");
   auto demo = std::make_shared<DemoOptions>();
   command->add_option("--particles", demo->particles, "Particles in the batch")
       ->check(CLI::Range(1u, 1u << 22))

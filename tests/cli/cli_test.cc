@@ -181,5 +181,28 @@ TEST(CliRender, BadInputsAreClearErrors) {
   std::filesystem::remove_all(dir);
 }
 
+TEST(CliHull, CarvesARenderedFrameIntoAPly) {
+  const auto dir = std::filesystem::temp_directory_path() / ("pirouette_hull_cli_" + std::to_string(::getpid()));
+  std::filesystem::remove_all(dir);
+  const auto seq = dir / "seq";
+  ASSERT_EQ(runCli("render --motion " + kTestData + "cmu_motionbuilder_by_hand.bvh -o " + seq.string() +
+                   " --size 160x120 --background-frames 3")
+                .exit_code,
+            0);
+  const auto ply = dir / "hull.ply";
+  const auto result = runCli("hull " + seq.string() + " --frame 1 --voxel 0.04 -o " + ply.string() + " --overlay " +
+                             (dir / "hull.png").string());
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  EXPECT_NE(result.out.find("hull frame=1 voxels="), std::string::npos) << result.out;
+  const std::string header = readTextFile(ply).substr(0, 200);
+  EXPECT_EQ(header.rfind("ply\nformat binary_little_endian 1.0\n", 0), 0u) << header;
+  EXPECT_EQ(header.find("element vertex 0\n"), std::string::npos) << "an empty hull";
+  EXPECT_TRUE(std::filesystem::exists(dir / "hull.png"));
+  const auto bad = runCli("hull " + seq.string() + " --frame 99 -o " + ply.string());
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE(bad.err.find("frame 99: the sequence has frames 0.."), std::string::npos) << bad.err;
+  std::filesystem::remove_all(dir);
+}
+
 }  // namespace
 }  // namespace pirouette
