@@ -203,9 +203,11 @@ struct HullScore {
   double recall = 0;     // share of the voxels inside the true body that the hull keeps
   double precision = 0;  // share of the hull's voxels inside the true body
   std::size_t hull = 0, body = 0;
+  std::vector<Voxel> voxels;
 };
 
-HullScore scoreStudioHull(int camera_count, std::uint64_t seed) {
+// One rendered frame of the studio carved by `carver`, scored against the true body.
+HullScore scoreStudioHull(int camera_count, std::uint64_t seed, VoxelCarver& carver) {
   const body::BodyModel& model = body::BodyModel::builtin();
   Eigen::VectorXd pose = model.restPose();
   pose.head<3>() = Eigen::Vector3d(0.1, -0.2, 0.98);
@@ -228,7 +230,6 @@ HullScore scoreStudioHull(int camera_count, std::uint64_t seed) {
     images.push_back(studio.renderFrame(c, 0, {pose}));
   }
   const CarveGrid grid = CarveGrid::fit(volume, 0.02);
-  CarveCpu carver;
   carver.configure(studio.cameras(), grid, &backgrounds);
   const CarveResult hull = carver.carve(images);
   const auto capsules = studio.place(pose);
@@ -244,6 +245,7 @@ HullScore scoreStudioHull(int camera_count, std::uint64_t seed) {
     score.precision += inside(grid.centre(voxel.cell));
   }
   score.hull = hull.voxels.size();
+  score.voxels = hull.voxels;
   score.precision /= std::max<std::size_t>(score.hull, 1);
   const Eigen::Vector3i finest = grid.coarse * (1 << grid.levels);
   std::size_t found = 0;
@@ -262,7 +264,8 @@ HullScore scoreStudioHull(int camera_count, std::uint64_t seed) {
 
 TEST(CarveStudio, TheHullHoldsTheBodyAndMoreCamerasCarveItTighter) {
   PIROUETTE_FRESH_SEED(seed);
-  const HullScore four = scoreStudioHull(4, seed), eight = scoreStudioHull(8, seed);
+  CarveCpu carver;
+  const HullScore four = scoreStudioHull(4, seed, carver), eight = scoreStudioHull(8, seed, carver);
   std::printf("hull vs true body, 2 cm voxels: 4 cameras recall %.4f precision %.3f (%zu hull, %zu body voxels); "
               "8 cameras recall %.4f precision %.3f (%zu hull)\n",
               four.recall, four.precision, four.hull, four.body, eight.recall, eight.precision, eight.hull);
@@ -275,6 +278,15 @@ TEST(CarveStudio, TheHullHoldsTheBodyAndMoreCamerasCarveItTighter) {
   // A visual hull is the body plus what no camera can rule out: fewer with more cameras.
   EXPECT_GT(eight.precision, four.precision);
   EXPECT_GT(four.precision, 0.3);
+}
+
+TEST_F(CarveParity, ARenderedStudioFrameGivesTheSameVoxels) {
+  PIROUETTE_FRESH_SEED(seed);
+  CarveCpu cpu;
+  CarveVulkan vulkan(sharedContext());
+  const HullScore reference = scoreStudioHull(4, seed, cpu), actual = scoreStudioHull(4, seed, vulkan);
+  EXPECT_GT(reference.voxels.size(), 5000u);
+  EXPECT_TRUE(testing::matchesReferenceSet<Voxel>(reference.voxels, actual.voxels, cellOf, sameColour, 0.005));
 }
 
 // PARSEC bodytrack with its own FG masks: the hull projected back into the cameras overlaps the
