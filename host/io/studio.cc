@@ -184,6 +184,8 @@ float capsuleDistance(const PlacedCapsule& capsule, const Eigen::Vector3f& point
   const Eigen::Vector3f ba = capsule.to_local * (capsule.b - capsule.a);
   const float r1 = capsule.radius_a, r2 = capsule.radius_b;
   const float l2 = ba.squaredNorm(), rr = r1 - r2, a2 = l2 - rr * rr, il2 = 1.0f / l2;
+  // One sphere inside the other (no cone between them): the union is the larger sphere.
+  if (!(a2 > 0.0f)) return std::min(p.norm() - r1, (p - ba).norm() - r2);
   const float y = p.dot(ba), z = y - l2;
   const float x2 = (p * l2 - ba * y).squaredNorm(), y2 = y * y * l2, z2 = z * z * l2;
   const float k = (rr > 0 ? 1.0f : (rr < 0 ? -1.0f : 0.0f)) * rr * rr * x2;
