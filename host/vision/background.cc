@@ -40,6 +40,16 @@ void checkOptions(const BackgroundOptions& options) {
 
 }  // namespace
 
+BackgroundModel BackgroundModel::sizedFor(std::span<const cv::Mat> frames, const BackgroundOptions& options) {
+  checkFrames(frames);
+  checkOptions(options);
+  BackgroundModel model;
+  model.width_ = frames.front().cols;
+  model.height_ = frames.front().rows;
+  model.pixels_.resize(static_cast<std::size_t>(model.width_) * model.height_);
+  return model;
+}
+
 void colourDistortion(const BackgroundPixel& pixel, const cv::Vec3b& bgr, float& alpha, float& chroma) {
   float numerator = 0.0f, denominator = 0.0f;
   for (int c = 0; c < 3; ++c) {
@@ -64,13 +74,8 @@ bool BackgroundModel::isForeground(const BackgroundPixel& pixel, const cv::Vec3b
 }
 
 BackgroundModel BackgroundModel::learn(std::span<const cv::Mat> frames, const BackgroundOptions& options) {
-  checkFrames(frames);
-  checkOptions(options);
-  BackgroundModel model;
-  model.width_ = frames.front().cols;
-  model.height_ = frames.front().rows;
-  const std::size_t count = static_cast<std::size_t>(model.width_) * model.height_;
-  model.pixels_.resize(count);
+  BackgroundModel model = sizedFor(frames, options);
+  const std::size_t count = model.pixels_.size();
   const double n = static_cast<double>(frames.size());
   std::vector<double> variances(count * 3);
   for (int y = 0; y < model.height_; ++y)
@@ -119,12 +124,7 @@ BackgroundModel BackgroundModel::learn(std::span<const cv::Mat> frames, const Ba
 }
 
 BackgroundModel BackgroundModel::temporalMedian(std::span<const cv::Mat> frames, const BackgroundOptions& options) {
-  checkFrames(frames);
-  checkOptions(options);
-  BackgroundModel model;
-  model.width_ = frames.front().cols;
-  model.height_ = frames.front().rows;
-  model.pixels_.resize(static_cast<std::size_t>(model.width_) * model.height_);
+  BackgroundModel model = sizedFor(frames, options);
   std::vector<float> values(frames.size()), deviations(frames.size());
   auto median = [](std::vector<float>& v) {
     std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());

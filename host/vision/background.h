@@ -59,6 +59,9 @@ class BackgroundModel {
   cv::Mat classify(const cv::Mat& image) const;
 
  private:
+  // A model of the frames' size with its pixels allocated, after checking frames and options.
+  static BackgroundModel sizedFor(std::span<const cv::Mat> frames, const BackgroundOptions& options);
+
   int width_ = 0, height_ = 0;
   std::vector<BackgroundPixel> pixels_;
   ForegroundThresholds thresholds_;
