@@ -263,11 +263,12 @@ void Studio::buildRoom() {
     for (int attempt = 0; attempt < 100; ++attempt) {
       drawn = Eigen::Vector3f(static_cast<float>(rng.uniform(lo_value, hi_value)), static_cast<float>(rng.uniform(lo_value, hi_value)),
                               static_cast<float>(rng.uniform(lo_value, hi_value)));
-      // Alike: near the line through a material's colour (any scale a shadow or a lit side
-      // could give it), which is what the shadow-tolerant foreground test cannot tell apart.
+      // Alike: near the line through a material's colour at any scale that shading (0.38–1.1
+      // of the albedo on either side) and the foreground test's brightness range (0.3–3.3)
+      // together can bridge, i.e. what the shadow-tolerant test cannot tell apart.
       const bool like_the_subject = std::any_of(surface_.materials.begin(), surface_.materials.end(), [&](const Material& m) {
         const float scale = drawn.dot(m.albedo) / std::max(m.albedo.squaredNorm(), 1e-6f);
-        return scale > 0.3f && scale < 3.0f && (drawn - scale * m.albedo).norm() < 0.12f;
+        return scale > 0.1f && scale < 10.0f && (drawn - scale * m.albedo).norm() < 0.12f;
       });
       if (!like_the_subject) break;
     }
