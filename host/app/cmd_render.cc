@@ -115,9 +115,7 @@ void runRender(const GlobalOptions& global, const RenderCli& cli) {
   options.image_format = cli.format;
   options.force = cli.force;
   // Refuse a non-empty output before the (long) retargeting, not after it.
-  if (std::filesystem::exists(cli.output) && std::filesystem::is_directory(cli.output) &&
-      !std::filesystem::is_empty(cli.output) && !cli.force)
-    throw Error(fmt::format("{}: exists and is not empty (use --force to replace it)", cli.output));
+  io::checkOutputFolder(cli.output, cli.force);
   const io::Performance performance = performanceOf(cli);
   std::unique_ptr<Progress> bar;
   options.progress = [&bar](long long done, long long total) {

@@ -190,12 +190,8 @@ void checkOptions(const Performance& performance, const RenderOptions& options) 
 
 // A fresh sibling folder to render into; a stale one from an interrupted run is replaced.
 fs::path stagingFolder(const fs::path& out, const RenderOptions& options) {
+  checkOutputFolder(out, options.force);
   std::error_code error;
-  if (fs::exists(out, error)) {
-    if (!fs::is_directory(out)) throw Error(fmt::format("{}: exists and is not a folder", out.string()));
-    if (!fs::is_empty(out) && !options.force)
-      throw Error(fmt::format("{}: exists and is not empty (use --force to replace it)", out.string()));
-  }
   const fs::path absolute = fs::absolute(out).lexically_normal();
   const fs::path name = absolute.has_filename() ? absolute.filename() : absolute.parent_path().filename();
   const fs::path parent = absolute.has_filename() ? absolute.parent_path() : absolute.parent_path().parent_path();
@@ -207,6 +203,13 @@ fs::path stagingFolder(const fs::path& out, const RenderOptions& options) {
 }
 
 }  // namespace
+
+void checkOutputFolder(const fs::path& out, bool force) {
+  std::error_code error;
+  if (!fs::exists(out, error)) return;
+  if (!fs::is_directory(out)) throw Error(fmt::format("{}: exists and is not a folder", out.string()));
+  if (!fs::is_empty(out) && !force) throw Error(fmt::format("{}: exists and is not empty (use --force to replace it)", out.string()));
+}
 
 RenderSummary renderSequence(const Performance& performance, const RenderOptions& options, const fs::path& out) {
   const Stopwatch watch;

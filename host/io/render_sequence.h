@@ -50,6 +50,10 @@ std::vector<std::pair<std::string, body::ModelPoint>> groundTruthPoints(const bo
 // across and from the floor to at least 2.2 m.
 CaptureVolume captureVolume(const body::BodyModel& subject, const std::vector<Eigen::VectorXd>& poses);
 
+// Throws the Error renderSequence would for this output folder (a file, or a non-empty folder
+// without `force`), so callers can refuse before long preparations.
+void checkOutputFolder(const std::filesystem::path& out, bool force);
+
 // Renders into a fresh folder beside `out` and moves it into place at the end, so a failure
 // or an interruption never leaves a half-written sequence or loses an old one. Throws Error
 // when `out` exists and is not empty (unless options.force), or for impossible options.

@@ -534,18 +534,26 @@ cv::Mat Studio::renderFrame(int camera_index, int frame, const std::vector<Eigen
   const vision::Camera& camera = cameras_[camera_index];
   if (subframe_poses.empty()) throw Error("renderFrame: no poses");
   const View& view = views_[camera_index];
+  cv::Mat silhouette = cv::Mat::zeros(camera.height, camera.width, CV_8UC1);
+  auto subframe = [&](const Eigen::VectorXd& pose) {
+    std::vector<Eigen::Vector3f> image = view.plate;
+    silhouette.setTo(0);
+    renderSubject(camera_index, place(pose), image, silhouette);
+    return image;
+  };
+  if (subframe_poses.size() == 1) {  // no motion blur: nothing to average
+    const std::vector<Eigen::Vector3f> image = subframe(subframe_poses.front());
+    if (mask) *mask = silhouette;
+    return finish(camera_index, frame, image);
+  }
   const std::size_t middle = subframe_poses.size() / 2;
-  cv::Mat scratch_mask = cv::Mat::zeros(camera.height, camera.width, CV_8UC1);
   std::vector<Eigen::Vector3f> sum(view.plate.size(), Eigen::Vector3f::Zero());
   for (std::size_t s = 0; s < subframe_poses.size(); ++s) {
-    std::vector<Eigen::Vector3f> image = view.plate;
-    scratch_mask.setTo(0);
-    renderSubject(camera_index, place(subframe_poses[s]), image, scratch_mask);
-    if (s == middle && mask) *mask = scratch_mask.clone();
+    const std::vector<Eigen::Vector3f> image = subframe(subframe_poses[s]);
+    if (s == middle && mask) *mask = silhouette.clone();
     for (std::size_t i = 0; i < sum.size(); ++i) sum[i] += image[i];
   }
-  if (subframe_poses.size() > 1)
-    for (Eigen::Vector3f& value : sum) value /= static_cast<float>(subframe_poses.size());
+  for (Eigen::Vector3f& value : sum) value /= static_cast<float>(subframe_poses.size());
   return finish(camera_index, frame, sum);
 }
 
