@@ -67,20 +67,25 @@ target_compile_definitions(pirouette_core PUBLIC PIROUETTE_VERSION="${PROJECT_VE
 
 # --- pirouette_vision: cameras, calibration and the synthetic studio (OpenCV, no Vulkan) ---
 add_library(pirouette_vision STATIC
+  host/vision/appearance.cc
   host/vision/background.cc
   host/vision/camera.cc
   host/io/rig.cc
   host/io/render_sequence.cc
+  host/io/report.cc
   host/io/sequence.cc
   host/io/studio.cc
+  host/io/track_output.cc
 )
 target_link_libraries(pirouette_vision PUBLIC pirouette_core ${OpenCV_LIBS} PRIVATE pirouette_assets nlohmann_json::nlohmann_json
                       tomlplusplus::tomlplusplus)
 target_include_directories(pirouette_vision SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+# io/track_output.h hands run provenance over as JSON.
+target_link_libraries(pirouette_vision PUBLIC nlohmann_json::nlohmann_json)
 
 # --- pirouette_compute: the Vulkan layer, the compute passes and their CPU references -------
 pirouette_add_shaders(pirouette_shaders
-  SOURCES shaders/particle_kl.comp shaders/carve.comp
+  SOURCES shaders/particle_kl.comp shaders/carve.comp shaders/blob_em_accumulate.comp shaders/blob_em_update.comp
   INCLUDE_DIRS "${CMAKE_CURRENT_SOURCE_DIR}")
 
 add_library(pirouette_compute STATIC
@@ -91,6 +96,9 @@ add_library(pirouette_compute STATIC
   host/gpu/context.cc
   host/gpu/devices.cc
   host/gpu/instance.cc
+  pipelines/blob_em/blob_em.cc
+  pipelines/blob_em/blob_em_cpu.cc
+  pipelines/blob_em/blob_em_vulkan.cc
   pipelines/carve/carve.cc
   pipelines/carve/carve_cpu.cc
   pipelines/carve/carve_vulkan.cc
@@ -105,10 +113,19 @@ target_link_libraries(pirouette_compute PUBLIC pirouette_core pirouette_vision P
 target_compile_definitions(pirouette_compute PRIVATE VULKAN_HPP_ENABLE_DYNAMIC_LOADER_TOOL=0
                                                      VULKAN_HPP_NO_SPACESHIP_OPERATOR)
 
+# --- pirouette_tracking: particle filters, the per-frame tracker (no Vulkan header) ---------
+add_library(pirouette_tracking STATIC
+  host/tracking/propagation.cc
+  host/tracking/resample.cc
+  host/tracking/tracker.cc
+)
+target_link_libraries(pirouette_tracking PUBLIC pirouette_compute pirouette_vision pirouette_core)
+
 # --- the command line -----------------------------------------------------------------------
 add_executable(pirouette
   host/app/main.cc
   host/app/cmd_bench.cc
+  host/app/cmd_bench_blobs.cc
   host/app/cmd_bench_render.cc
   host/app/bvh_input.cc
   host/app/cmd_bvh.cc
@@ -119,8 +136,13 @@ add_executable(pirouette
   host/app/cmd_synth.cc
   host/app/cmd_demo.cc
   host/app/cmd_devices.cc
+  host/app/cmd_eval.cc
+  host/app/cmd_track.cc
+  host/app/cmd_compare.cc
+  host/app/frame_range.cc
+  host/app/track_session.cc
 )
-target_link_libraries(pirouette PRIVATE pirouette_compute pirouette_vision CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_link_libraries(pirouette PRIVATE pirouette_tracking pirouette_compute pirouette_vision CLI11::CLI11 nlohmann_json::nlohmann_json)
 set_target_properties(pirouette PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")
 
 if(PIROUETTE_BUILD_TESTS)

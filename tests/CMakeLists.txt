@@ -9,17 +9,22 @@ add_executable(pirouette_tests
   core/gaussian_test.cc
   io/studio_test.cc
   io/sequence_test.cc
+  io/track_output_test.cc
+  io/report_test.cc
   gpu/context_test.cc
   motion/mixture_test.cc
   motion/motion_model_test.cc
   motion/vlmm_test.cc
+  pipelines/blob_em_test.cc
   pipelines/carve_test.cc
+  tracking/propagation_test.cc
+  vision/appearance_test.cc
   pipelines/particle_kl_test.cc
   vision/camera_test.cc
   cli/cli_test.cc
 )
 target_include_directories(pirouette_tests PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}")
-target_link_libraries(pirouette_tests PRIVATE pirouette_compute pirouette_vision GTest::gtest_main nlohmann_json::nlohmann_json)
+target_link_libraries(pirouette_tests PRIVATE pirouette_tracking pirouette_compute pirouette_vision GTest::gtest_main nlohmann_json::nlohmann_json)
 target_compile_definitions(pirouette_tests PRIVATE
   PIROUETTE_BINARY="$<TARGET_FILE:pirouette>"
   PIROUETTE_SOURCE_DIR="${CMAKE_SOURCE_DIR}"

@@ -9,6 +9,7 @@
 
 #include "app/bvh_input.h"
 #include "app/commands.h"
+#include "app/frame_range.h"
 #include "body/body_model.h"
 #include "body/retarget.h"
 #include "body/take_table.h"
@@ -37,24 +38,6 @@ struct RenderCli {
   std::string format = "png";
   bool force = false;
 };
-
-// "A:B" → frames A..B−1 of the retargeted take; "A:" → from A to the end.
-std::pair<int, int> frameRange(const std::string& text, int frames) {
-  if (text.empty()) return {0, frames};
-  const auto colon = text.find(':');
-  try {
-    if (colon == std::string::npos) throw std::invalid_argument("no colon");
-    const int first = std::stoi(text.substr(0, colon));
-    const int end = colon + 1 == text.size() ? frames : std::stoi(text.substr(colon + 1));
-    if (first < 0 || end <= first) throw std::invalid_argument("empty");
-    if (first >= frames) throw Error(fmt::format("--frames {}: the take has {} frames at this rate", text, frames));
-    return {first, std::min(end, frames)};
-  } catch (const std::invalid_argument&) {
-    throw Error(fmt::format("--frames {}: expected A:B with 0 ≤ A < B (or A:)", text));
-  } catch (const std::out_of_range&) {
-    throw Error(fmt::format("--frames {}: expected A:B with 0 ≤ A < B (or A:)", text));
-  }
-}
 
 std::pair<int, int> imageSize(const std::string& text) {
   int width = 0, height = 0;

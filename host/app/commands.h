@@ -30,5 +30,9 @@ void addChoreoCommand(CLI::App& app, const GlobalOptions& options);
 void addRenderCommand(CLI::App& app, const GlobalOptions& options);
 void addHullCommand(CLI::App& app, const GlobalOptions& options);
 void addBenchHullCommand(CLI::App& bench, const GlobalOptions& options);  // under `bench`
+void addBenchBlobsCommand(CLI::App& bench, const GlobalOptions& options);  // under `bench`
+void addEvalCommand(CLI::App& app, const GlobalOptions& options);
+void addTrackCommand(CLI::App& app, const GlobalOptions& options);
+void addCompareCommand(CLI::App& app, const GlobalOptions& options);
 
 }  // namespace pirouette::app

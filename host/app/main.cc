@@ -49,6 +49,9 @@ int run(int argc, char** argv) {
   addChoreoCommand(app, options);
   addRenderCommand(app, options);
   addHullCommand(app, options);
+  addEvalCommand(app, options);
+  addTrackCommand(app, options);
+  addCompareCommand(app, options);
 
   try {
     app.parse(argc, argv);

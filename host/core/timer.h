@@ -10,6 +10,13 @@ class Stopwatch {
   double seconds() const {
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
   }
+  // Seconds since the last lap (or the start), and a new lap begins: per-stage timing.
+  double lap() {
+    const auto now = std::chrono::steady_clock::now();
+    const double elapsed = std::chrono::duration<double>(now - start_).count();
+    start_ = now;
+    return elapsed;
+  }
 
  private:
   std::chrono::steady_clock::time_point start_;

@@ -1,0 +1,162 @@
+// `pirouette bench blobs`: the blob_em pass on the Vulkan backend and on the CPU reference in the
+// same run, on the same synthetic frame (voxels drawn from a known body-sized mixture, hypotheses
+// the truth with growing noise on the means). Inputs are written once into each pass's own
+// buffers; the timed region is run(): recording + submit + fence wait on Vulkan, the fit on the CPU.
+#include <algorithm>
+#include <memory>
+#include <optional>
+#include <thread>
+#include <vector>
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include "app/commands.h"
+#include "core/parallel.h"
+#include "core/timer.h"
+#include "gpu/context.h"
+#include "pipelines/blob_em/blob_em.h"
+#include "pipelines/blob_em/blob_em_vulkan.h"
+
+namespace pirouette::app {
+namespace {
+
+struct BenchBlobsOptions {
+  uint32_t voxels = 12000;
+  uint32_t blobs = 24;
+  uint32_t hypotheses = 4;
+  uint32_t iterations = 5;
+  double seconds = 1.0;  // minimum measuring time per backend
+  bool json = false;
+};
+
+struct Measurement {
+  std::size_t repeats = 0;
+  double median_ms = 0.0;
+  double min_ms = 0.0;
+  double device_median_ms = 0.0;  // timestamps; equals median_ms on the CPU
+};
+
+double median(std::vector<double> values) {
+  std::sort(values.begin(), values.end());
+  return values[values.size() / 2];
+}
+
+Measurement measure(blob_em::BlobFitter& fitter, const blob_em::FitOptions& options, double min_seconds) {
+  fitter.run(options);  // warm caches and threads
+  std::vector<double> wall, device;
+  const Stopwatch total;
+  while (wall.size() < 5 || total.seconds() < min_seconds) {
+    const Stopwatch watch;
+    fitter.run(options);
+    wall.push_back(watch.seconds() * 1e3);
+    const auto timings = fitter.timings();
+    device.push_back(timings.empty() ? wall.back() : timings.front().ms);
+  }
+  return {wall.size(), median(wall), *std::min_element(wall.begin(), wall.end()), median(device)};
+}
+
+nlohmann::json toJson(const Measurement& m, const blob_em::BlobFitResult& result) {
+  return {{"repeats", m.repeats},
+          {"median_ms", m.median_ms},
+          {"min_ms", m.min_ms},
+          {"device_median_ms", m.device_median_ms},
+          {"best_hypothesis", result.best},
+          {"best_log_likelihood_per_voxel", result.hypotheses[result.best].log_likelihood_per_voxel}};
+}
+
+// How far the Vulkan fit strays from the reference: the largest blob-mean distance (m) and
+// the largest relative difference of L over all hypotheses.
+nlohmann::json differences(const blob_em::BlobFitResult& cpu, const blob_em::BlobFitResult& vulkan) {
+  double mean_m = 0.0, log_likelihood = 0.0;
+  for (std::size_t h = 0; h < cpu.hypotheses.size(); ++h) {
+    const auto& a = cpu.hypotheses[h];
+    const auto& b = vulkan.hypotheses[h];
+    for (std::size_t j = 0; j < a.blobs.size(); ++j) mean_m = std::max(mean_m, (a.blobs[j].shape.mean - b.blobs[j].shape.mean).norm());
+    log_likelihood = std::max(log_likelihood, std::abs(a.log_likelihood - b.log_likelihood) / std::max(1.0, std::abs(a.log_likelihood)));
+  }
+  return {{"max_mean_difference_m", mean_m}, {"max_log_likelihood_relative_difference", log_likelihood}};
+}
+
+void printRow(const char* name, const Measurement& m, const blob_em::BlobFitResult& result, const std::string& extra) {
+  fmt::print("  {:<7} {:>9.2f} ms per fit  best {} (L/N {:.4f})  ({}{} runs)\n", name, m.median_ms, result.best,
+             result.hypotheses[result.best].log_likelihood_per_voxel, extra, m.repeats);
+}
+
+void runBenchBlobs(const GlobalOptions& global, const BenchBlobsOptions& bench) {
+  blob_em::FitOptions options;
+  options.iterations = bench.iterations;
+  auto cpu = blob_em::createBlobFitter(gpu::Backend::cpu());
+  cpu->resize(bench.voxels, bench.hypotheses, bench.blobs);
+  Rng rng(global.seed);
+  blob_em::fillSyntheticProblem(*cpu, rng, bench.voxels);
+
+  nlohmann::json report = {{"bench", "blob_em"},
+                           {"voxels", bench.voxels},
+                           {"blobs", bench.blobs},
+                           {"hypotheses", bench.hypotheses},
+                           {"iterations", bench.iterations},
+                           {"machine", {{"hardware_threads", std::thread::hardware_concurrency()}}}};
+  const Measurement cpu_result = measure(*cpu, options, bench.seconds);
+  const blob_em::BlobFitResult cpu_fit = cpu->run(options);
+  report["cpu"] = toJson(cpu_result, cpu_fit);
+  report["cpu"]["threads"] = cpuThreadCount();
+
+  std::optional<Measurement> vulkan_result;
+  std::optional<blob_em::BlobFitResult> vulkan_fit;
+  try {
+    const gpu::Backend backend = gpu::Backend::open(gpu::BackendKind::kVulkan, contextOptions(global));
+    auto vulkan = blob_em::createBlobFitter(backend);
+    blob_em::copyInputs(*cpu, *vulkan);
+    vulkan_result = measure(*vulkan, options, bench.seconds);
+    vulkan_fit = vulkan->run(options);
+    report["vulkan"] = toJson(*vulkan_result, *vulkan_fit);
+    report["vulkan"]["dispatches_per_fit"] = blob_em::BlobFitterVulkan::dispatchesPerFit(bench.iterations);
+    report["vulkan"]["device"] = backend.context()->info().name;
+    report["vulkan"]["driver"] = backend.context()->info().driver_info;
+    report["vulkan"]["vs_cpu"] = differences(cpu_fit, *vulkan_fit);
+    report["cpu_over_vulkan_ms"] = cpu_result.median_ms / vulkan_result->median_ms;
+  } catch (const gpu::Unavailable& e) {
+    report["vulkan"] = {{"unavailable", e.what()}};
+  }
+
+  if (bench.json) {
+    fmt::print("{}\n", report.dump());
+    return;
+  }
+  fmt::print("blob_em: {} voxels, {} hypotheses x {} blobs, {} iterations\n", bench.voxels, bench.hypotheses, bench.blobs,
+             bench.iterations);
+  printRow("cpu", cpu_result, cpu_fit, fmt::format("{} threads, ", cpuThreadCount()));
+  if (vulkan_result) {
+    printRow("vulkan", *vulkan_result, *vulkan_fit,
+             fmt::format("{:.2f} ms on the device, {} dispatches, {}, ", vulkan_result->device_median_ms,
+                         report["vulkan"]["dispatches_per_fit"].get<uint32_t>(), report["vulkan"]["device"].get<std::string>()));
+    fmt::print("  ratio   cpu/vulkan time = {:.2f}; vulkan vs cpu: means within {:.2g} m, L within {:.2g} (relative)\n",
+               report["cpu_over_vulkan_ms"].get<double>(), report["vulkan"]["vs_cpu"]["max_mean_difference_m"].get<double>(),
+               report["vulkan"]["vs_cpu"]["max_log_likelihood_relative_difference"].get<double>());
+  } else {
+    fmt::print("  vulkan  unavailable: {}\n", report["vulkan"]["unavailable"].get<std::string>());
+  }
+}
+
+}  // namespace
+
+void addBenchBlobsCommand(CLI::App& bench, const GlobalOptions& options) {
+  auto* blobs = bench.add_subcommand("blobs", "The blob_em pass (paper §5.3) on both backends");
+  auto opts = std::make_shared<BenchBlobsOptions>();
+  blobs->add_option("--voxels", opts->voxels, "Voxels per frame")->check(CLI::Range(1u, 1u << 22))->capture_default_str();
+  blobs->add_option("--blobs", opts->blobs, "Blobs per hypothesis")
+      ->check(CLI::Range(1u, static_cast<uint32_t>(BLOB_EM_MAX_BLOBS)))
+      ->capture_default_str();
+  blobs->add_option("--hypotheses", opts->hypotheses, "Initial hypotheses fitted together")
+      ->check(CLI::Range(1u, 1024u))
+      ->capture_default_str();
+  blobs->add_option("--iterations", opts->iterations, "EM iterations")->check(CLI::Range(0u, 1000u))->capture_default_str();
+  blobs->add_option("--seconds", opts->seconds, "Minimum measuring time per backend")
+      ->check(CLI::Range(0.0, 600.0))
+      ->capture_default_str();
+  blobs->add_flag("--json", opts->json, "Print one JSON object instead of a table");
+  blobs->callback([&options, opts] { runBenchBlobs(options, *opts); });
+}
+
+}  // namespace pirouette::app

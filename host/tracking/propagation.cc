@@ -1,0 +1,142 @@
+#include "tracking/propagation.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+
+#include "core/error.h"
+
+namespace pirouette::tracking {
+namespace {
+
+Eigen::VectorXd standardNormal(Eigen::Index size, Rng& rng) {
+  Eigen::VectorXd z(size);
+  for (Eigen::Index i = 0; i < size; ++i) z[i] = rng.normal();
+  return z;
+}
+
+// Index drawn ∝ exp(log_weights).
+int drawFromLogWeights(std::span<const double> log_weights, Rng& rng) {
+  const double top = *std::max_element(log_weights.begin(), log_weights.end());
+  double total = 0.0;
+  for (const double w : log_weights) total += std::exp(w - top);
+  double u = rng.uniform() * total;
+  for (std::size_t k = 0; k < log_weights.size(); ++k) {
+    u -= std::exp(log_weights[k] - top);
+    if (u <= 0) return static_cast<int>(k);
+  }
+  return static_cast<int>(log_weights.size()) - 1;
+}
+
+}  // namespace
+
+Propagator::Propagator(const motion::MotionModel& model, const body::BodyModel& body, PropagationOptions options)
+    : model_(model), options_(options), joints_(static_cast<int>(body.dofs().size())) {
+  if (model.dimension() != 2 * joints_) throw Error("the motion model was learned for another body model");
+  if (model.clusters.empty()) throw Error("the motion model has no clusters");
+  lower_ = body.lowerBounds().tail(joints_);
+  upper_ = body.upperBounds().tail(joints_);
+  for (const motion::Cluster& c : model.clusters) {
+    factors_.emplace_back(c.cov);
+    if (factors_.back().info() != Eigen::Success) throw Error("a cluster covariance is not positive definite");
+    const Eigen::MatrixXd l = factors_.back().matrixL();
+    log_norm_.push_back(-l.diagonal().array().log().sum() - 0.5 * c.mean.size() * std::log(2 * M_PI));
+  }
+}
+
+double Propagator::logDensity(int cluster, const Eigen::VectorXd& feature) const {
+  const Eigen::VectorXd z = factors_[cluster].matrixL().solve(feature - model_.clusters[cluster].mean);
+  return log_norm_[cluster] - 0.5 * z.squaredNorm();
+}
+
+double Propagator::transitionPrior(int state, int cluster, int next) const {
+  const double stay = model_.clusters[cluster].stay;
+  if (next == cluster) return stay;
+  const double leave = std::max(1.0 - model_.vlmm.probability(state, cluster), 1e-12);
+  return (1.0 - stay) * model_.vlmm.probability(state, next) / leave;
+}
+
+void Propagator::clampAngles(Eigen::VectorXd& feature) const {
+  feature.head(joints_) = feature.head(joints_).cwiseMax(lower_).cwiseMin(upper_);
+}
+
+void Propagator::propagate(Particle& particle, Rng& rng) const {
+  const int k_count = static_cast<int>(model_.clusters.size());
+  std::array<double, 64> log_weights_storage;
+  std::array<int, 64> candidates;
+  // The clusters the automaton allows, the current one always, at most 64 (no allocation).
+  double largest = 0;  // of the ways out
+  for (int k = 0; k < k_count; ++k)
+    if (k != particle.cluster) largest = std::max(largest, transitionPrior(particle.state, particle.cluster, k));
+  int n = 0;
+  for (int k = 0; k < k_count; ++k) {
+    const double prior = transitionPrior(particle.state, particle.cluster, k);
+    if (k != particle.cluster && (prior < options_.min_transition * largest || n >= 63)) continue;
+    candidates[n] = k;
+    log_weights_storage[n++] =
+        options_.density_exponent * logDensity(k, particle.feature) + std::log(std::max(prior, 1e-300));
+  }
+  const int next = candidates[drawFromLogWeights(std::span<const double>(log_weights_storage.data(), n), rng)];
+  if (next == particle.cluster) {
+    const Eigen::VectorXd noise = model_.clusters[next].sqrt_cov * standardNormal(model_.dimension(), rng);
+    auto angles = particle.feature.head(joints_);
+    auto velocities = particle.feature.tail(joints_);
+    velocities += options_.attenuation * noise.tail(joints_);
+    angles += velocities + options_.attenuation * noise.head(joints_);
+  } else {
+    particle.feature = model_.clusters[next].mean + model_.clusters[next].sqrt_cov * standardNormal(model_.dimension(), rng);
+    particle.state = model_.vlmm.next(particle.state, next);
+    particle.cluster = next;
+  }
+  clampAngles(particle.feature);
+  const double p = options_.position_noise, r = options_.rotation_noise;
+  const Global half_width = (Global() << p, p, p, r, r / 4, r / 4).finished();
+  for (int i = 0; i < 6; ++i) particle.global[i] += rng.uniform(-half_width[i], half_width[i]);
+}
+
+Particle Propagator::sample(int cluster, const Global& global, Rng& rng) const {
+  Particle particle;
+  particle.global = global;
+  particle.cluster = cluster;
+  particle.state = model_.vlmm.next(model_.vlmm.startState(), cluster);
+  particle.feature = model_.clusters[cluster].mean + model_.clusters[cluster].sqrt_cov * standardNormal(model_.dimension(), rng);
+  clampAngles(particle.feature);
+  return particle;
+}
+
+Eigen::VectorXd Propagator::pose(const Particle& particle) const {
+  Eigen::VectorXd pose(6 + joints_);
+  pose.head<6>() = particle.global;
+  pose.tail(joints_) = particle.feature.head(joints_);
+  return pose;
+}
+
+Eigen::VectorXd Propagator::clusterPose(int cluster, const Global& global) const {
+  Eigen::VectorXd pose(6 + joints_);
+  pose.head<6>() = global;
+  pose.tail(joints_) = model_.clusters[cluster].mean.head(joints_).cwiseMax(lower_).cwiseMin(upper_);
+  return pose;
+}
+
+std::vector<int> Propagator::predictedClusters(int state, int cluster, int count) const {
+  std::vector<int> order(model_.clusters.size());
+  std::iota(order.begin(), order.end(), 0);
+  order.erase(order.begin() + cluster);
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
+    return model_.vlmm.probability(state, a) > model_.vlmm.probability(state, b);
+  });
+  order.resize(std::min<std::size_t>(order.size(), std::max(count, 0)));
+  return order;
+}
+
+std::vector<int> recoveryClusters(const std::vector<double>& scores, int particles, double uniform_share, Rng& rng) {
+  if (scores.empty()) throw Error("recovery needs at least one cluster");
+  std::vector<int> clusters(particles);
+  for (int& k : clusters) {
+    k = rng.uniform() < uniform_share ? std::min<int>(scores.size() - 1, static_cast<int>(rng.uniform() * scores.size()))
+                                      : drawFromLogWeights(scores, rng);
+  }
+  return clusters;
+}
+
+}  // namespace pirouette::tracking

@@ -1,0 +1,91 @@
+#pragma once
+// Particle propagation with the behaviour model (paper §4).
+//
+// A particle is a pose split the way the model sees it: the six global parameters (root
+// position and yaw/pitch/roll) and the feature vector X = (x, ẋ) of the joint angles; plus
+// its VLMM state q and its cluster k. Per frame:
+//   - eq. 2: P(k'|X, q) ∝ N(X; μ_k', Σ_k')·P(k'|q) over the clusters the automaton allows from
+//     q — the current one with its stay probability, the others with (1 − stay)·γ(q,k')/(1 −
+//     γ(q,k)) (motion_model.h explains the run-collapsed VLMM); "allows" = P(k'|q) at least
+//     `min_transition` of the likeliest way out, so a particle weighs a handful, not all;
+//   - same cluster: eq. 3, ẋ += λ·dẋ, x += ẋ + λ·dx with (dx, dẋ) = √Σ_k·N(0, I);
+//   - new cluster: X re-sampled from N(μ_k', Σ_k'), q advanced by τ(q, k');
+//   - the six global parameters: uniform noise of the given half-widths;
+//   - joint angles clamped into the body model's bounds.
+#include <array>
+#include <cstdint>
+#include <vector>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+
+#include "body/body_model.h"
+#include "core/random.h"
+#include "motion/motion_model.h"
+
+namespace pirouette::tracking {
+
+using Global = Eigen::Matrix<double, 6, 1>;  // root x, y, z, yaw, pitch, roll
+
+struct Particle {
+  Global global = Global::Zero();
+  Eigen::VectorXd feature;  // X = (x, ẋ)
+  int state = 0;            // VLMM state q
+  int cluster = 0;          // k
+};
+
+struct PropagationOptions {
+  double attenuation = 0.1;        // λ of eq. 3
+  double position_noise = 0.04;    // m, half-width of the uniform root-position noise
+  double rotation_noise = 0.08;    // rad, for yaw; pitch and roll get a quarter of it
+  double min_transition = 0.02;    // P(k'|q) ≥ this × the likeliest other, for k' to be weighed
+  // The exponent on N(X; μ_k', Σ_k') in eq. 2. At 1 (the paper) the density ratio between
+  // clusters in 38-D is e^±hundreds, so a particle never leaves its cluster unless X already
+  // sits on the boundary and the VLMM's prediction has no say; a small exponent lets the
+  // prior choose among the clusters near X.
+  double density_exponent = 1.0;
+};
+
+class Propagator {
+ public:
+  Propagator(const motion::MotionModel& model, const body::BodyModel& body, PropagationOptions options = {});
+
+  void propagate(Particle& particle, Rng& rng) const;
+
+  // A particle in cluster k (X drawn from it), q = the state after k from the start state,
+  // the given global parameters.
+  Particle sample(int cluster, const Global& global, Rng& rng) const;
+  // The full pose vector (body_model.h) of a particle.
+  Eigen::VectorXd pose(const Particle& particle) const;
+  // The pose at a cluster's centre.
+  Eigen::VectorXd clusterPose(int cluster, const Global& global) const;
+
+  // The `count` clusters the VLMM predicts most likely next from (state, cluster) by eq. 2's
+  // prior P(k'|q), the current one excluded: where blob EM starts its extra hypotheses (§5.3).
+  std::vector<int> predictedClusters(int state, int cluster, int count) const;
+  // P(k'|q) for a particle in cluster k: stay or leave as motion_model.h describes.
+  double transitionPrior(int state, int cluster, int next) const;
+  // ln N(X; μ_k, Σ_k).
+  double logDensity(int cluster, const Eigen::VectorXd& feature) const;
+
+  const motion::MotionModel& model() const { return model_; }
+  const PropagationOptions& options() const { return options_; }
+  void setOptions(const PropagationOptions& options) { options_ = options; }
+
+ private:
+  void clampAngles(Eigen::VectorXd& feature) const;
+
+  const motion::MotionModel& model_;
+  PropagationOptions options_;
+  int joints_ = 0;
+  Eigen::VectorXd lower_, upper_;
+  std::vector<Eigen::LLT<Eigen::MatrixXd>> factors_;
+  std::vector<double> log_norm_;
+};
+
+// The clusters a recovery spreads `particles` over (§5.3): a share `uniform_share` uniformly
+// over all clusters, the rest ∝ exp(score) — the biased first transition toward the clusters
+// whose blob fits scored best (scores: log-likelihoods, any offset).
+std::vector<int> recoveryClusters(const std::vector<double>& scores, int particles, double uniform_share, Rng& rng);
+
+}  // namespace pirouette::tracking

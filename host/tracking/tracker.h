@@ -1,0 +1,146 @@
+#pragma once
+// The per-frame tracker (paper §4–5): a SIR particle filter whose prior is the behaviour model
+// and whose likelihood compares each particle's model blobs with the blobs fitted to the
+// frame's coloured voxels.
+//
+// One frame:
+//   1. observation: blob EM from H hypotheses — the last estimate and the clusters the VLMM
+//      predicts next (§5.3) — keeps the best-fitting observed mixture G (blob j ↔ model blob j);
+//   2. failure test: the fit's gain per voxel over one Gaussian for the whole hull (below);
+//   3. particles: propagated (propagation.h, or a baseline's diffusion), model blobs F by
+//      forward kinematics, D_KL(F‖G) for all of them in one batch (particle_kl), tempered
+//      weights (resample.h), the estimate, systematic resampling;
+//   4. appearance: during the first frames the blob fits at the estimated poses are kept; then
+//      the appearance model learns colours and splits/merges its blobs (appearance.h).
+//
+// Initialisation and recovery, without ground truth (§5.3): blob EM from every cluster's
+// centre pose at several headings around the hull's centroid; the particles are spread over
+// the clusters with a bias toward the best fits, and their VLMM states reset.
+//
+// Failure test: L/N − L₁/N, the log-likelihood per voxel of the best mixture minus that of one
+// Gaussian (space × colour) fitted to all voxels. Both move alike when the subject or the voxel
+// size scales, so one threshold serves: a mixture that explains the hull no better than a
+// single blob has lost the body.
+//
+// The estimate: the weighted mean of the particles (yaw averaged on the circle) — the weights
+// are tempered to a fixed effective sample size, which keeps them on one mode in practice.
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "body/body_model.h"
+#include "core/random.h"
+#include "core/timer.h"
+#include "motion/motion_model.h"
+#include "pipelines/blob_em/blob_em.h"
+#include "pipelines/particle_kl/particle_kl.h"
+#include "tracking/propagation.h"
+#include "vision/appearance.h"
+
+namespace pirouette::tracking {
+
+enum class FilterKind { kVlmm, kCondensation, kAnnealed };
+FilterKind parseFilterKind(const std::string& text);  // vlmm | condensation | apf
+std::string toString(FilterKind kind);
+
+struct TrackerOptions {
+  FilterKind filter = FilterKind::kVlmm;
+  int particles = 1000;
+  int layers = 5;               // annealed baseline
+  double diffusion = 0.05;      // condensation/annealed: Gaussian sd per joint angle (rad)
+  PropagationOptions propagation;
+  int hypotheses = 4;           // blob EM per frame: the estimate + VLMM predictions
+  int em_iterations = 5;
+  int search_headings = 8;      // initialisation/recovery: headings per cluster
+  double outlier_weight = 0.05;  // the visual hull's ghost volume, for blob EM
+  double survival = 0.1;        // ρ: tempered weights keep ρ·N effective particles
+  double max_beta = 200;
+  double lost_gain = 0.25;      // nats per voxel over one Gaussian; below: lost
+  int min_voxels = 100;         // fewer: nothing to track (lost)
+  // More hull than this is no body (a person is ~0.07 m³, ~0.15 with the ghosts of 4 cameras):
+  // the lights went out or the background changed, and the frame is lost.
+  double max_hull_volume = 0.6;  // m³
+  int appearance_frames = 8;    // frames collected before the appearance is learned; 0: never
+  double voxel = 0.02;          // m, the hull's voxel size
+  std::uint64_t seed = 1;
+};
+
+struct Voxels {
+  std::vector<Eigen::Vector3f> positions;  // voxel centres, m
+  std::vector<Eigen::Vector3f> colours;    // RGB in [0, 1]
+  std::size_t size() const { return positions.size(); }
+};
+
+struct FrameEstimate {
+  Eigen::VectorXd pose;
+  int cluster = -1, state = -1;
+  double fit_gain = 0;         // the failure test's statistic, nats per voxel
+  double log_likelihood = 0;   // the best fit's, per voxel
+  bool lost = false;
+  bool recovered = false;
+  double effective_particles = 0;
+  long long evaluations = 0;
+  int voxels = 0;
+  std::vector<ColourBlob> observed;  // G, in model-blob order
+  std::vector<StageTiming> timings;
+};
+
+class Tracker {
+ public:
+  // `fitter` and `evaluator` are the blob EM and particle KL passes of one backend.
+  Tracker(body::BodyModel subject, const motion::MotionModel& model, vision::AppearanceModel appearance,
+          blob_em::BlobFitter& fitter, particle_kl::ParticleKl& evaluator, TrackerOptions options);
+
+  FrameEstimate step(const Voxels& voxels);
+  // Starts from a known pose instead of searching on the first frame (e.g. a calibration
+  // T-pose): every particle at `pose`, zero velocity, in the cluster that explains it best.
+  void start(const Eigen::VectorXd& pose);
+
+  const vision::AppearanceModel& appearance() const { return appearance_; }
+  const body::BodyModel& subject() const { return subject_; }
+  const std::vector<Particle>& particles() const { return particles_; }
+
+ private:
+  struct Fit {
+    std::vector<ColourBlob> blobs;
+    double log_likelihood = 0;  // per voxel
+  };
+
+  void loadVoxels(const Voxels& voxels);  // for the fits that follow; `voxels` must outlive them
+  // Blob EM from the given poses; the best fit of them, and every hypothesis' score.
+  Fit fitFrom(const std::vector<Eigen::VectorXd>& poses, std::vector<double>* scores = nullptr);
+  void search(const Voxels& voxels, FrameEstimate& out);
+  void propagateAll();
+  void evaluate(const std::vector<ColourBlob>& observed, int layer_count, FrameEstimate& out);
+  void estimate(FrameEstimate& out);
+  void resample();
+  void learnAppearance();
+  double singleGaussianLogLikelihood(const Voxels& voxels) const;
+
+  body::BodyModel subject_;
+  const motion::MotionModel& model_;
+  vision::AppearanceModel appearance_;
+  blob_em::BlobFitter& fitter_;
+  particle_kl::ParticleKl& evaluator_;
+  TrackerOptions options_;
+  Propagator propagator_;
+  Rng rng_;
+
+  std::vector<Particle> particles_;
+  std::vector<double> weights_;
+  Eigen::VectorXd last_pose_;
+  int last_cluster_ = 0, last_state_ = 0;
+  bool tracking_ = false;  // false: the next frame searches (first frame, or lost)
+  bool ever_tracked_ = false;
+  int frame_ = 0;
+  const Voxels* voxels_ = nullptr;  // the frame's, for blob EM (loadVoxels)
+  bool voxels_written_ = false;     // into the fitter's buffer
+  blob_em::FitOptions fit_options_;
+  // Appearance learning: the frames' voxels and estimated poses.
+  std::vector<Voxels> learning_voxels_;
+  std::vector<Eigen::VectorXd> learning_poses_;
+};
+
+}  // namespace pirouette::tracking

@@ -1,0 +1,112 @@
+// Buffers of the blob_em pass (EM of colour blobs on voxels, paper §5.3), shared by
+// shaders/blob_em_accumulate.comp, shaders/blob_em_update.comp and the host classes.
+//
+// Binding 0: voxels, position and colour, in the caller's order.
+// Binding 1: blobs, 2 × H × B, hypothesis-major within each half (BLOB_EM_BLOB_INDEX): first the
+//            initial blobs (host-written, never changed, so every fit starts from them), then the
+//            blobs being fitted (written by every update; after the fit, the result). Iteration 0
+//            reads the first half. One buffer for both, so every blob read is a uniform load.
+// Binding 2: ln p(x, c) per voxel and hypothesis (voxel-major), written by every E-step; the
+//            host sums the last one in double for L.
+// Binding 3: partial sums of the M-step's statistics, one EmPartial per tile × hypothesis × blob.
+//
+// One fit is one command buffer: per iteration an accumulate dispatch (one workgroup per tile of
+// BLOB_EM_TILE_VOXELS voxels, all hypotheses: E-step and partial statistics) and an update
+// dispatch (one workgroup per hypothesis: sums the tiles' partials, M-step); then a last
+// accumulate dispatch in likelihood mode (E-step only) scores the returned blobs.
+//
+// Written for lavapipe, where a workgroup is one thread running SIMD groups of 8 invocations:
+// arithmetic is vectorised, a load whose address is the same for every invocation is one scalar
+// load, and any other load or store goes one invocation at a time (~100 cycles per component).
+// So the E-step holds BLOB_EM_VOXELS_PER_INVOCATION voxels per invocation in registers and reads
+// the blobs with uniform loads; the statistics are gathered by one invocation per blob, reading
+// the voxels with uniform loads; only ln p and the partial sums cross invocations through memory.
+#ifndef PIROUETTE_PIPELINES_BLOB_EM_LAYOUT_H
+#define PIROUETTE_PIPELINES_BLOB_EM_LAYOUT_H  // include guard, not #pragma once: GLSL includes this too
+#include "pipelines/shared_layout.h"
+
+#define BLOB_EM_GROUP_SIZE 64             // invocations per workgroup, both shaders
+#define BLOB_EM_VOXELS_PER_INVOCATION 8   // E-step voxels held per invocation
+#define BLOB_EM_BLOBS_PER_INVOCATION 4    // blobs whose statistics one invocation gathers
+#define BLOB_EM_TILE_VOXELS 1024          // voxels per accumulate workgroup, 512 per E-step batch
+#define BLOB_EM_MAX_BLOBS 64              // blobs per hypothesis: one invocation each
+#define BLOB_EM_BINDING_VOXELS 0
+#define BLOB_EM_BINDING_BLOBS 1
+#define BLOB_EM_BINDING_DENSITIES 2
+#define BLOB_EM_BINDING_PARTIALS 3
+#define BLOB_EM_BINDINGS 4
+#define BLOB_EM_BLOB_INDEX(hypothesis, blob, blob_count) ((hypothesis) * (blob_count) + (blob))
+#define BLOB_EM_PARTIAL_INDEX(tile, hypothesis, blob, hypothesis_count, blob_count) \
+  (((tile) * (hypothesis_count) + (hypothesis)) * (blob_count) + (blob))
+
+#define BLOB_EM_MODE_FIT 0u         // accumulate: E-step and the statistics of the M-step
+#define BLOB_EM_MODE_LIKELIHOOD 1u  // accumulate: E-step only, for the log-likelihood
+
+// A responsibility below e^-30 ≈ 1e-13 is dropped on the device: it moves no statistic by more
+// than N·1e-13, far below float rounding.
+#define BLOB_EM_LOG_NEGLIGIBLE (-30.0)
+
+PIROUETTE_SHARED_BEGIN(blob_em)
+
+struct EmVoxel {
+  vec4 position;  // xyz = centre (m), w unused
+  vec4 colour;    // rgb in [0, 1], w unused
+};
+PIROUETTE_CHECK_SIZE(EmVoxel, 32)
+PIROUETTE_CHECK_OFFSET(EmVoxel, colour, 16)
+
+// One blob: its parameters and, in the first five members, the whitened form the E-step reads
+// (U = L⁻¹ lower-triangular, Σ = L Lᵀ; the host fills it in double, the update shader in float).
+struct EmBlob {
+  vec4 mean_log_coef;       // xyz = μ (m), w = ln π − ½ ln|Σ| − ½ ln|Λ| − 3 ln 2π
+  vec4 shape_whiten_diag;   // U00, U11, U22 of Σ; w = π
+  vec4 shape_whiten_off;    // U10, U20, U21 of Σ; w = N_j, the voxels behind the last M-step
+  vec4 colour_mean;         // ν (rgb), w unused
+  vec4 colour_whiten_diag;  // U00, U11, U22 of Λ, w unused
+  vec4 colour_whiten_off;   // U10, U20, U21 of Λ, w unused
+  vec4 shape_cov_diag;      // Σxx, Σyy, Σzz, w unused
+  vec4 shape_cov_off;       // Σxy, Σxz, Σyz, w unused
+  vec4 colour_cov_diag;     // Λrr, Λgg, Λbb, w unused
+  vec4 colour_cov_off;      // Λrg, Λrb, Λgb, w unused
+  vec4 cross_x;             // row x of Σ_XC (x against r, g, b), w unused
+  vec4 cross_y;             // row y
+  vec4 cross_z;             // row z
+};
+PIROUETTE_CHECK_SIZE(EmBlob, 208)
+PIROUETTE_CHECK_OFFSET(EmBlob, colour_mean, 48)
+PIROUETTE_CHECK_OFFSET(EmBlob, shape_cov_diag, 96)
+PIROUETTE_CHECK_OFFSET(EmBlob, cross_x, 160)
+
+// Σ_i r_ij of the 28 statistics of one blob over one tile, centred at the blob's previous means
+// (d = x − μ, e = c − ν), so that float keeps their precision wherever the body stands.
+struct EmPartial {
+  vec4 shape_sum;      // xyz = Σ r d, w = Σ r
+  vec4 shape_sq;       // xyz = Σ r d∘d, w = Σ r dx dy
+  vec4 colour_sum;     // xyz = Σ r e, w = Σ r dx dz
+  vec4 colour_sq;      // xyz = Σ r e∘e, w = Σ r dy dz
+  vec4 cross_x_rg;     // xyz = Σ r dx e, w = Σ r er eg
+  vec4 cross_y_rb;     // xyz = Σ r dy e, w = Σ r er eb
+  vec4 cross_z_gb;     // xyz = Σ r dz e, w = Σ r eg eb
+};
+PIROUETTE_CHECK_SIZE(EmPartial, 112)
+
+struct EmParams {
+  uint voxel_count;
+  uint hypothesis_count;
+  uint blob_count;
+  uint tile_count;
+  uint previous_offset;    // where the blobs the dispatch starts from are in binding 1: 0 or H·B
+  uint mode;               // accumulate: BLOB_EM_MODE_*
+  uint use_outlier;        // 1: the outlier component is on (π₀ > 0)
+  float outlier_log_term;  // ln π₀ + ln u
+  float shape_floor;       // s²/12 (m²), added to Σ's diagonal
+  float colour_floor;      // σ_c², added to Λ's diagonal
+  float min_count;         // blobs with fewer voxels keep their parameters
+  float outlier_weight;    // π₀
+};
+PIROUETTE_CHECK_SIZE(EmParams, 48)
+PIROUETTE_CHECK_OFFSET(EmParams, shape_floor, 32)
+
+PIROUETTE_SHARED_END
+
+#endif  // PIROUETTE_PIPELINES_BLOB_EM_LAYOUT_H

@@ -1,0 +1,187 @@
+#include "tracking/propagation.h"
+
+#include <cmath>
+#include <numeric>
+
+#include <gtest/gtest.h>
+
+#include "body/body_model.h"
+#include "support/test_seed.h"
+#include "tracking/resample.h"
+
+namespace pirouette::tracking {
+namespace {
+
+// A hand-made model over the built-in body: `means.size()` clusters with covariance σ²·I, a
+// VLMM learned from `sequence`.
+motion::MotionModel handModel(const std::vector<Eigen::VectorXd>& means, double sd, double stay,
+                              const std::vector<int>& sequence) {
+  const body::BodyModel& body = body::BodyModel::builtin();
+  motion::MotionModel model;
+  for (const auto& dof : body.dofs()) model.dof_names.push_back(body.segments()[dof.segment].name + "." + dof.name);
+  const int d = model.dimension();
+  for (const Eigen::VectorXd& mean : means) {
+    motion::Cluster c;
+    c.weight = 1.0 / means.size();
+    c.stay = stay;
+    c.mean = mean;
+    c.cov = Eigen::MatrixXd::Identity(d, d) * sd * sd;
+    c.sqrt_cov = Eigen::MatrixXd::Identity(d, d) * sd;
+    model.clusters.push_back(c);
+  }
+  motion::VlmmOptions options;
+  options.max_memory = 1;
+  model.vlmm = motion::Vlmm::learn({sequence}, static_cast<int>(means.size()), options);
+  return model;
+}
+
+Eigen::VectorXd midRange(const body::BodyModel& body) {
+  const int j = static_cast<int>(body.dofs().size());
+  Eigen::VectorXd x(2 * j);
+  x.head(j) = 0.5 * (body.lowerBounds().tail(j) + body.upperBounds().tail(j));
+  x.tail(j).setZero();
+  return x;
+}
+
+TEST(Propagation, OneClusterWithoutNoiseIsConstantVelocity) {
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const int j = static_cast<int>(body.dofs().size());
+  motion::MotionModel model = handModel({midRange(body)}, 0.1, 1.0, {0, 0, 0, 0});
+  model.clusters[0].sqrt_cov.setZero();  // no noise from eq. 3
+  PropagationOptions options;
+  options.position_noise = options.rotation_noise = 0;
+  const Propagator propagator(model, body, options);
+  Particle particle;
+  particle.feature = midRange(body);
+  particle.feature.tail(j) = Eigen::VectorXd::LinSpaced(j, -0.004, 0.004);
+  particle.global << 1, 2, 0.9, 0.3, 0, 0;
+  const Particle start = particle;
+  Rng rng(1);
+  constexpr int kFrames = 20;
+  for (int t = 0; t < kFrames; ++t) propagator.propagate(particle, rng);
+  EXPECT_LT((particle.feature.head(j) - (start.feature.head(j) + kFrames * start.feature.tail(j))).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_EQ(particle.feature.tail(j), start.feature.tail(j));
+  EXPECT_EQ(particle.global, start.global);
+  EXPECT_EQ(particle.cluster, 0);
+}
+
+TEST(Propagation, AnglesStayInsideTheJointBounds) {
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const int j = static_cast<int>(body.dofs().size());
+  const motion::MotionModel model = handModel({midRange(body)}, 2.0, 0.9, {0, 0, 0});
+  const Propagator propagator(model, body);
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  Particle particle = propagator.sample(0, Global::Zero(), rng);
+  for (int t = 0; t < 200; ++t) {
+    propagator.propagate(particle, rng);
+    ASSERT_TRUE((particle.feature.head(j).array() >= body.lowerBounds().tail(j).array()).all());
+    ASSERT_TRUE((particle.feature.head(j).array() <= body.upperBounds().tail(j).array()).all());
+  }
+}
+
+// Eq. 2: from a fixed particle, the next cluster is drawn ∝ N(X; μ_k, Σ_k)·P(k|q). The
+// expected probabilities are computed here from the closed form of an isotropic Gaussian.
+TEST(Propagation, TransitionsFollowEquationTwo) {
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const Eigen::VectorXd centre = midRange(body);
+  const double sd = 0.4;
+  std::vector<Eigen::VectorXd> means = {centre, centre, centre};
+  means[1][0] += 0.3;
+  means[2][1] -= 0.5;
+  const motion::MotionModel model = handModel(means, sd, 0.6, {0, 1, 0, 2, 1, 2, 0, 1, 2, 1, 0, 2, 0, 1});
+  PropagationOptions options;
+  options.min_transition = 0;  // weigh every cluster
+  const Propagator propagator(model, body, options);
+  Particle from;
+  from.feature = centre;
+  from.feature[0] += 0.1;
+  from.cluster = 0;
+  from.state = model.vlmm.next(model.vlmm.startState(), 0);
+  std::vector<double> expected(3);
+  for (int k = 0; k < 3; ++k) {
+    const double prior = k == 0 ? 0.6 : 0.4 * model.vlmm.probability(from.state, k) / (1 - model.vlmm.probability(from.state, 0));
+    expected[k] = std::exp(-0.5 * (from.feature - means[k]).squaredNorm() / (sd * sd)) * prior;
+  }
+  const double total = std::accumulate(expected.begin(), expected.end(), 0.0);
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  constexpr int kDraws = 20000;
+  std::vector<int> counts(3);
+  for (int n = 0; n < kDraws; ++n) {
+    Particle p = from;
+    propagator.propagate(p, rng);
+    ++counts[p.cluster];
+  }
+  double chi2 = 0;
+  for (int k = 0; k < 3; ++k) {
+    const double e = kDraws * expected[k] / total;
+    chi2 += (counts[k] - e) * (counts[k] - e) / e;
+  }
+  EXPECT_LT(chi2, 18.4) << "χ² with 2 degrees of freedom; 18.4 is its 99.99 % quantile";
+}
+
+TEST(Propagation, PredictedClustersAreTheMostLikelyNext) {
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const Eigen::VectorXd c = midRange(body);
+  const motion::MotionModel model = handModel({c, c, c, c}, 0.3, 0.5, {0, 1, 0, 1, 0, 1, 0, 2, 0, 1, 3, 0, 1});
+  const Propagator propagator(model, body);
+  const int after0 = model.vlmm.next(model.vlmm.startState(), 0);
+  const std::vector<int> next = propagator.predictedClusters(after0, 0, 2);
+  ASSERT_EQ(next.size(), 2u);
+  EXPECT_EQ(next[0], 1);  // 0 is followed by 1 four times out of five
+}
+
+TEST(Resampling, SystematicCountsAreFloorOrCeilOfTheExpected) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  std::vector<double> weights(50);
+  for (double& w : weights) w = rng.uniform() * rng.uniform();
+  const double total = std::accumulate(weights.begin(), weights.end(), 0.0);
+  constexpr int kCount = 1000;
+  std::vector<double> mean_counts(weights.size());
+  constexpr int kRuns = 400;
+  for (int run = 0; run < kRuns; ++run) {
+    std::vector<int> counts(weights.size());
+    for (const int i : systematicResample(weights, kCount, rng)) ++counts[i];
+    for (std::size_t i = 0; i < weights.size(); ++i) {
+      const double expected = kCount * weights[i] / total;
+      ASSERT_GE(counts[i], std::floor(expected) - 1e-9) << i;
+      ASSERT_LE(counts[i], std::ceil(expected) + 1e-9) << i;
+      mean_counts[i] += counts[i] / double(kRuns);
+    }
+  }
+  // Unbiased: the average count over runs is the expected count.
+  for (std::size_t i = 0; i < weights.size(); ++i) EXPECT_NEAR(mean_counts[i], kCount * weights[i] / total, 0.1) << i;
+}
+
+TEST(Resampling, TemperedWeightsKeepTheSurvivalShare) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  std::vector<float> divergences(1000);
+  for (float& d : divergences) d = static_cast<float>(5 + 3 * rng.uniform());
+  std::vector<double> weights;
+  const double beta = temperedWeights(divergences, 0.1, 1e4, weights);
+  EXPECT_GT(beta, 0);
+  EXPECT_NEAR(effectiveSampleSize(weights), 100, 1);
+  EXPECT_NEAR(std::accumulate(weights.begin(), weights.end(), 0.0), 1.0, 1e-12);
+  // Where even β_max leaves many particles alive, β_max is used.
+  std::vector<float> flat(100, 2.0f);
+  EXPECT_EQ(temperedWeights(flat, 0.1, 50, weights), 50);
+  EXPECT_NEAR(effectiveSampleSize(weights), 100, 1e-9);
+}
+
+TEST(Recovery, SpreadsOverAllClustersWithABiasTowardTheBest) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const std::vector<double> scores = {0, -5, -5, -5, -5};
+  const std::vector<int> picks = recoveryClusters(scores, 10000, 0.2, rng);
+  std::vector<int> counts(scores.size());
+  for (const int k : picks) ++counts[k];
+  // Cluster 0: the biased share (≈ 0.8·0.97) plus its uniform share (0.2/5); each other ≈ 0.04 + 0.8·0.0067.
+  EXPECT_NEAR(counts[0] / 10000.0, 0.8 / (1 + 4 * std::exp(-5.0)) + 0.04, 0.02);
+  for (int k = 1; k < 5; ++k) EXPECT_GT(counts[k], 250) << k;
+}
+
+}  // namespace
+}  // namespace pirouette::tracking

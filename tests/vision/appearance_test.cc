@@ -1,0 +1,203 @@
+#include "vision/appearance.h"
+
+#include <filesystem>
+#include <fstream>
+
+#include <Eigen/Eigenvalues>
+#include <gtest/gtest.h>
+
+#include "core/error.h"
+#include "support/mutate.h"
+#include "support/test_seed.h"
+
+namespace pirouette::vision {
+namespace {
+
+const body::BodyModel& body() { return body::BodyModel::builtin(); }
+
+Eigen::VectorXd randomPose(Rng& rng) {
+  const Eigen::VectorXd lo = body().lowerBounds(), hi = body().upperBounds();
+  Eigen::VectorXd pose(body().poseSize());
+  for (int i = 0; i < pose.size(); ++i) pose[i] = i < 6 ? rng.uniform(-1, 1) : rng.uniform(lo[i], hi[i]);
+  return pose;
+}
+
+// The moments blob EM would report for points it owns entirely (responsibility 1).
+ColourBlob momentsOf(const std::vector<Eigen::Vector3d>& points, const std::vector<Eigen::Vector3d>& colours) {
+  ColourBlob fit;
+  const double n = static_cast<double>(points.size());
+  fit.count = n;
+  fit.shape.mean.setZero();
+  fit.colour_mean.setZero();
+  for (std::size_t i = 0; i < points.size(); ++i) fit.shape.mean += points[i] / n, fit.colour_mean += colours[i] / n;
+  fit.shape.cov.setZero();
+  fit.colour_cov.setZero();
+  fit.cross_cov.setZero();
+  for (std::size_t i = 0; i < points.size(); ++i) {
+    const Eigen::Vector3d dx = points[i] - fit.shape.mean, dc = colours[i] - fit.colour_mean;
+    fit.shape.cov += dx * dx.transpose() / n;
+    fit.colour_cov += dc * dc.transpose() / n;
+    fit.cross_cov += dx * dc.transpose() / n;
+  }
+  return fit;
+}
+
+// Points of a model blob's Gaussian, coloured by `paint(position along the bone, in σ)`.
+template <typename Paint>
+ColourBlob sampledFit(const AppearanceModel& model, std::size_t blob, const std::vector<body::SegmentFrame>& frames,
+                      Paint paint, Rng& rng) {
+  const ColourBlob placed = model.place(frames)[blob];
+  const Eigen::Vector3d along = frames[model.blobs()[blob].segment].rotation *
+                                boneFrame(body().segments()[model.blobs()[blob].segment]).col(0);
+  const Eigen::Matrix3d root = placed.shape.cov.llt().matrixL();
+  const double sd_along = std::sqrt(along.dot(placed.shape.cov * along));
+  std::vector<Eigen::Vector3d> points, colours;
+  for (int i = 0; i < 600; ++i) {
+    const Eigen::Vector3d x = placed.shape.mean + root * Eigen::Vector3d(rng.normal(), rng.normal(), rng.normal());
+    points.push_back(x);
+    colours.push_back(paint(along.dot(x - placed.shape.mean) / sd_along) +
+                      Eigen::Vector3d(rng.normal(0, 0.02), rng.normal(0, 0.02), rng.normal(0, 0.02)));
+  }
+  return momentsOf(points, colours);
+}
+
+TEST(Appearance, BlobsSitOnTheirBonesWithTheirSizes) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const AppearanceModel model = AppearanceModel::fromLayout(body());
+  ASSERT_EQ(model.size(), body().blobs().size());
+  const auto frames = body::forwardKinematics(body(), randomPose(rng));
+  const auto placed = model.place(frames);
+  for (std::size_t i = 0; i < model.size(); ++i) {
+    const AppearanceBlob& blob = model.blobs()[i];
+    const body::SegmentFrame& f = frames[blob.segment];
+    // On the line from the joint to the bone's end, at the offset's fraction.
+    EXPECT_LT((placed[i].shape.mean - (f.joint + blob.offset * (f.end - f.joint))).norm(), 1e-9) << i;
+    // Variance σ₁² along the bone, and the three variances as the eigenvalues.
+    const Eigen::Vector3d bone = (f.end - f.joint).normalized();
+    EXPECT_NEAR(bone.dot(placed[i].shape.cov * bone), blob.sigma.x() * blob.sigma.x(), 1e-12) << i;
+    Eigen::Vector3d eig = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(placed[i].shape.cov).eigenvalues();
+    Eigen::Vector3d expected = blob.sigma.cwiseAbs2();
+    std::sort(expected.data(), expected.data() + 3);
+    EXPECT_LT((eig - expected).cwiseAbs().maxCoeff(), 1e-12) << i;
+  }
+}
+
+// The studio's subject: an upper arm half sleeve (blue) half skin; everything else plain.
+TEST(Appearance, SplitsATwoColouredSegmentAndNotAPlainOne) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  AppearanceModel model = AppearanceModel::fromLayout(body());
+  const int arm = body().findSegment("l_upper_arm");
+  const Eigen::Vector3d blue(0.12, 0.30, 0.80), skin(0.86, 0.63, 0.52);
+  std::vector<std::vector<body::SegmentFrame>> frames;
+  std::vector<std::vector<ColourBlob>> fits;
+  for (int f = 0; f < 6; ++f) {
+    frames.push_back(body::forwardKinematics(body(), randomPose(rng)));
+    std::vector<ColourBlob> fit;
+    for (std::size_t i = 0; i < model.size(); ++i) {
+      const bool sleeve = model.blobs()[i].segment == arm;
+      fit.push_back(sampledFit(model, i, frames.back(), [&](double t) { return sleeve && t < 0 ? blue : skin; }, rng));
+    }
+    fits.push_back(fit);
+  }
+  const std::size_t before = model.size();
+  EXPECT_EQ(model.learn(body(), frames, fits), 1);
+  ASSERT_EQ(model.size(), before + 1);
+  std::vector<const AppearanceBlob*> on_arm;
+  for (const AppearanceBlob& b : model.blobs()) {
+    if (b.segment == arm) on_arm.push_back(&b);
+  }
+  ASSERT_EQ(on_arm.size(), 2u);
+  const AppearanceBlob& near = on_arm[0]->offset < on_arm[1]->offset ? *on_arm[0] : *on_arm[1];
+  const AppearanceBlob& far = &near == on_arm[0] ? *on_arm[1] : *on_arm[0];
+  EXPECT_LT((near.colour_mean - blue).norm(), 0.15);  // the shoulder end is the sleeve
+  EXPECT_LT((far.colour_mean - skin).norm(), 0.15);
+  EXPECT_TRUE(model.learned());
+
+  // Refitted with its two blobs, the arm is settled: a second round changes nothing.
+  for (std::size_t f = 0; f < frames.size(); ++f) {
+    fits[f].clear();
+    for (std::size_t i = 0; i < model.size(); ++i) {
+      const Eigen::Vector3d colour = model.blobs()[i].segment == arm ? model.blobs()[i].colour_mean : skin;
+      fits[f].push_back(sampledFit(model, i, frames[f], [&](double) { return colour; }, rng));
+    }
+  }
+  EXPECT_EQ(model.learn(body(), frames, fits), 0);
+}
+
+TEST(Appearance, SplitBlobsOfOneColourMergeBack) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  AppearanceModel model = AppearanceModel::fromLayout(body());
+  const int arm = body().findSegment("l_upper_arm");
+  const Eigen::Vector3d blue(0.12, 0.30, 0.80), skin(0.86, 0.63, 0.52);
+  std::vector<std::vector<body::SegmentFrame>> frames = {body::forwardKinematics(body(), randomPose(rng))};
+  auto fitsPainted = [&](bool two_coloured) {
+    std::vector<std::vector<ColourBlob>> fits(1);
+    for (std::size_t i = 0; i < model.size(); ++i) {
+      const bool sleeve = model.blobs()[i].segment == arm && two_coloured;
+      fits[0].push_back(sampledFit(model, i, frames[0], [&](double t) { return sleeve && t < 0 ? blue : skin; }, rng));
+    }
+    return fits;
+  };
+  ASSERT_EQ(model.learn(body(), frames, fitsPainted(true)), 1);
+  const std::size_t split_size = model.size();
+  // The subject changed into a plain shirt: the two halves look alike and merge.
+  EXPECT_EQ(model.learn(body(), frames, fitsPainted(false)), 1);
+  EXPECT_EQ(model.size(), split_size - 1);
+}
+
+TEST(Appearance, SavesAndLoadsItself) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  AppearanceModel model = AppearanceModel::fromLayout(body());
+  const auto frames = body::forwardKinematics(body(), randomPose(rng));
+  std::vector<ColourBlob> fit;
+  for (std::size_t i = 0; i < model.size(); ++i)
+    fit.push_back(sampledFit(model, i, frames, [&](double) { return Eigen::Vector3d(0.3, 0.5, 0.7); }, rng));
+  model.learn(body(), {frames}, {fit});
+  const auto path = std::filesystem::temp_directory_path() / ("appearance_" + std::to_string(seed) + ".txt");
+  model.save(path, body());
+  const AppearanceModel loaded = AppearanceModel::load(path, body());
+  std::filesystem::remove(path);
+  ASSERT_EQ(loaded.size(), model.size());
+  EXPECT_TRUE(loaded.learned());
+  const auto a = model.place(frames), b = loaded.place(frames);
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    EXPECT_LT((a[i].shape.mean - b[i].shape.mean).norm(), 1e-5) << i;
+    EXPECT_LT((a[i].colour_mean - b[i].colour_mean).norm(), 1e-5) << i;
+    EXPECT_NEAR(a[i].weight, b[i].weight, 1e-5) << i;
+  }
+}
+
+TEST(Appearance, MalformedFilesSayWhereAndNeverCrash) {
+  const std::string good =
+      "pirouette-appearance 1\nlearned 1\n"
+      "blob l_thigh 0.5 0.11 0.07 0.07 0.2 0.5 0.1 0.1 0.01 0.01 0.01 0 0 0 0\n";
+  EXPECT_NO_THROW(AppearanceModel::parse(good, "a.txt", body()));
+  auto message = [&](const std::string& text) {
+    try {
+      AppearanceModel::parse(text, "a.txt", body());
+    } catch (const Error& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  EXPECT_EQ(message("pirouette-appearance 1\nblob nose 0.5 0.1 0.1 0.1 1 0.5 0.5 0.5 0.01 0.01 0.01 0 0 0 0\n"),
+            "a.txt:2: the body model has no segment 'nose'");
+  EXPECT_EQ(message("pirouette-appearance 1\nblob l_thigh 0.5 0.1 0.1 0.1 1 0.5 0.5 0.5 -1 0.01 0.01 0 0 0 0\n"),
+            "a.txt:2: the colour covariance is not positive definite");
+  EXPECT_EQ(message("pirouette-appearance 1\n"), "a.txt:1: no blobs");
+  std::mt19937_64 rng(7);
+  const std::vector<std::string> tokens = {"blob ", "learned ", "nan ", "-1 ", "1e999 ", "\n", "l_thigh "};
+  for (int i = 0; i < 2000; ++i) {
+    try {
+      AppearanceModel::parse(testing::mutate(good, tokens, rng), "mutant.txt", body());
+    } catch (const Error&) {
+    }
+  }
+}
+
+}  // namespace
+}  // namespace pirouette::vision
