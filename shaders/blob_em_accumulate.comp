@@ -5,8 +5,8 @@
 // pipelines/blob_em/blob_em_cpu.cc is the same algorithm in double.
 //
 // The E-step gives each invocation BLOB_EM_VOXELS_PER_INVOCATION voxels of a batch and runs over
-// the blobs; the statistics give each invocation one blob and run over the tile's voxels in
-// order. No atomics: every sum comes out in one order, the same every run. Selections in the loops
+// the blobs; the statistics give each invocation BLOB_EM_BLOBS_PER_INVOCATION blobs and run over
+// the tile's voxels in order. No atomics: every sum comes out in one order, the same every run. Selections in the loops
 // are mix(), not ?:, which glslang turns into branches (lavapipe runs both sides under a mask).
 #extension GL_GOOGLE_include_directive : require
 #extension GL_EXT_control_flow_attributes : require

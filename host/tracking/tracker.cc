@@ -16,7 +16,11 @@
 namespace pirouette::tracking {
 namespace {
 
-constexpr double kColourFloor = 0.02;  // sd of a flat colour: sensor noise and 8-bit steps
+constexpr double kColourFloor = 0.02;
+// Log-likelihood per voxel within which blob fits count as explaining the hull equally well:
+// EM from right and wrong starts differs by ~0.25 nats/voxel on the studio's frames, and a
+// start whose blobs found no voxels (and so never moved) falls well below.
+constexpr double kFitTolerance = 0.25;  // sd of a flat colour: sensor noise and 8-bit steps
 
 // A per-particle generator, so parallel propagation is deterministic for any thread count.
 Rng particleRng(std::uint64_t frame_seed, std::size_t particle) {
@@ -101,21 +105,42 @@ Tracker::Fit Tracker::fitFrom(const std::vector<Eigen::VectorXd>& poses, std::ve
     fitter_.setVoxelCount(count);
     voxels_written_ = true;
   }
+  std::vector<std::vector<Blob>> starts(hypotheses);
   for (std::uint32_t h = 0; h < hypotheses; ++h) {
     const auto placed = appearance_.place(body::forwardKinematics(subject_, poses[h]));
     for (std::uint32_t b = 0; b < blobs; ++b) {
       ColourBlob blob = placed[b];
+      starts[h].push_back({blob.shape, blob.weight});
       blob.weight *= 1.0 - fit_options_.outlier_weight;
       fitter_.initialBlob(h, b) = blob_em::packBlob(blob);
     }
   }
   const blob_em::BlobFitResult& results = fitter_.run(fit_options_);
-  if (scores) {
-    scores->clear();
-    for (std::uint32_t h = 0; h < hypotheses; ++h) scores->push_back(results.hypotheses[h].log_likelihood_per_voxel);
+  // How far EM had to pull each hypothesis' blobs: D_KL(F_h‖G_h) of eq. 6.
+  std::vector<double> divergence(hypotheses);
+  for (std::uint32_t h = 0; h < hypotheses; ++h) {
+    const std::vector<ColourBlob>& fitted = results.hypotheses[h].blobs;
+    double total = 0;
+    for (const ColourBlob& g : fitted) total += g.weight;
+    std::vector<Blob> observed;
+    bool usable = true;  // float M-steps can leave a starved blob's covariance singular
+    for (const ColourBlob& g : fitted) {
+      observed.push_back({g.shape, g.weight / total});
+      usable = usable && isSymmetricPositiveDefinite(g.shape.cov);
+    }
+    divergence[h] = usable ? matchedMixtureKl(starts[h], observed) : INFINITY;
   }
-  const blob_em::HypothesisFit& best = results.hypotheses[results.best];
-  return {best.blobs, best.log_likelihood_per_voxel};
+  // Among the fits that explain the voxels about as well as the best one, the most consistent.
+  double best_fit = -INFINITY;
+  for (const auto& h : results.hypotheses) best_fit = std::max(best_fit, h.log_likelihood_per_voxel);
+  std::vector<double> score(hypotheses);
+  for (std::uint32_t h = 0; h < hypotheses; ++h) {
+    const bool explains = results.hypotheses[h].log_likelihood_per_voxel >= best_fit - kFitTolerance;
+    score[h] = explains && std::isfinite(divergence[h]) ? -divergence[h] : -INFINITY;
+  }
+  const auto best = static_cast<std::uint32_t>(std::max_element(score.begin(), score.end()) - score.begin());
+  if (scores) *scores = score;
+  return {results.hypotheses[best].blobs, results.hypotheses[best].log_likelihood_per_voxel};
 }
 
 void Tracker::loadVoxels(const Voxels& voxels) {

@@ -13,6 +13,15 @@
 //   4. appearance: during the first frames the blob fits at the estimated poses are kept; then
 //      the appearance model learns colours and splits/merges its blobs (appearance.h).
 //
+// Which hypothesis' fit becomes G: the paper keeps the maximum-likelihood one. Measured here,
+// EM moves blobs onto the voxels from almost any start, so the likelihoods of right and wrong
+// starts differ by less than their noise (frame 0 of the choreography's test phrase: the start
+// turned by 315° fits better than the true heading), while D_KL(F_h‖G_h) — how far EM had to
+// pull the start's blobs — is 0.8 at the true heading against ≥ 1.8 at every other, in all of
+// four frames tried. So G is, among the fits within 0.25 nats/voxel of the best likelihood
+// (a start whose blobs found no voxels never moves, and must not win), the one that kept
+// closest to its hypothesis.
+//
 // Initialisation and recovery, without ground truth (§5.3): blob EM from every cluster's
 // centre pose at several headings around the hull's centroid; the particles are spread over
 // the clusters with a bias toward the best fits, and their VLMM states reset.
@@ -109,7 +118,8 @@ class Tracker {
   };
 
   void loadVoxels(const Voxels& voxels);  // for the fits that follow; `voxels` must outlive them
-  // Blob EM from the given poses; the best fit of them, and every hypothesis' score.
+  // Blob EM from the given poses; the fit chosen as above, and every hypothesis' score
+  // (−D_KL(F_h‖G_h), −∞ for those that explain the voxels too poorly).
   Fit fitFrom(const std::vector<Eigen::VectorXd>& poses, std::vector<double>* scores = nullptr);
   void search(const Voxels& voxels, FrameEstimate& out);
   void propagateAll();

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <fstream>
 
+#include <Eigen/Eigenvalues>
 #include <fmt/format.h>
 
 #include "core/error.h"
@@ -28,6 +29,14 @@ struct BlobEvidence {
   double correlation = 0;                                    // squared colour–position correlation
   int frames = 0;
 };
+
+// The colour covariance a blob can use: symmetric, eigenvalues at least the floor of a flat
+// colour (sensor noise), so blob EM can always whiten it.
+Eigen::Matrix3d usableColourCovariance(const Eigen::Matrix3d& m) {
+  constexpr double kFloor = 1e-4;  // (0.01)²
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eigen(0.5 * (m + m.transpose()));
+  return eigen.eigenvectors() * eigen.eigenvalues().cwiseMax(kFloor).asDiagonal() * eigen.eigenvectors().transpose();
+}
 
 void normaliseWeights(std::vector<AppearanceBlob>& blobs) {
   double total = 0;
@@ -77,7 +86,7 @@ void adopt(AppearanceBlob& blob, const BlobEvidence& e) {
   blob.offset = e.offset;
   blob.sigma = e.variance.cwiseSqrt();
   blob.colour_mean = e.colour_mean;
-  blob.colour_cov = e.colour_second - e.colour_mean * e.colour_mean.transpose();
+  blob.colour_cov = usableColourCovariance(e.colour_second - e.colour_mean * e.colour_mean.transpose());
   blob.weight = e.weight;
 }
 
@@ -92,8 +101,7 @@ std::pair<AppearanceBlob, AppearanceBlob> split(const AppearanceBlob& blob, cons
   near.colour_mean -= half_step;
   far.colour_mean += half_step;
   const Eigen::Matrix3d explained = half_step * half_step.transpose();
-  near.colour_cov = far.colour_cov = (blob.colour_cov - explained).cwiseMax(0.0) +
-                                     Eigen::Matrix3d::Identity() * 1e-4;  // stays SPD
+  near.colour_cov = far.colour_cov = usableColourCovariance(blob.colour_cov - explained);
   near.weight = far.weight = blob.weight / 2;
   near.from_split = far.from_split = true;
   return {near, far};
@@ -114,7 +122,7 @@ AppearanceBlob merge(const AppearanceBlob& a, const AppearanceBlob& b, double le
   m.sigma.x() = std::sqrt(wa * a.sigma.x() * a.sigma.x() + wb * b.sigma.x() * b.sigma.x() + wa * wb * spread * spread);
   m.colour_mean = wa * a.colour_mean + wb * b.colour_mean;
   const Eigen::Vector3d d = a.colour_mean - b.colour_mean;
-  m.colour_cov = wa * a.colour_cov + wb * b.colour_cov + wa * wb * d * d.transpose();
+  m.colour_cov = usableColourCovariance(wa * a.colour_cov + wb * b.colour_cov + wa * wb * d * d.transpose());
   m.weight = a.weight + b.weight;
   return m;
 }

@@ -15,21 +15,24 @@
 // dispatch (one workgroup per hypothesis: sums the tiles' partials, M-step); then a last
 // accumulate dispatch in likelihood mode (E-step only) scores the returned blobs.
 //
-// Written for lavapipe, where a workgroup is one thread running SIMD groups of 8 invocations:
-// arithmetic is vectorised, a load whose address is the same for every invocation is one scalar
-// load, and any other load or store goes one invocation at a time (~100 cycles per component).
-// So the E-step holds BLOB_EM_VOXELS_PER_INVOCATION voxels per invocation in registers and reads
-// the blobs with uniform loads; the statistics are gathered by one invocation per blob, reading
-// the voxels with uniform loads; only ln p and the partial sums cross invocations through memory.
+// Laid out for lavapipe, where a workgroup is one thread running SIMD groups of 8 invocations:
+// arithmetic is vectorised, a load whose address is the same for every invocation costs one scalar
+// load, and any other load or store goes one invocation at a time (~100 cycles a component). So
+// the E-step holds BLOB_EM_VOXELS_PER_INVOCATION voxels per invocation in registers and reads the
+// blobs with uniform loads; the statistics hold BLOB_EM_BLOBS_PER_INVOCATION blobs per invocation
+// and read the voxels and their ln p with uniform loads; only ln p and the partial sums cross
+// invocations through memory. (The bench's default fit took 580 ms here before these rules and
+// ~37 ms after; the two largest steps: one buffer for initial and fitted blobs, since choosing
+// between two buffers made every blob load per-invocation, and mix() instead of ?: in the loops.)
 #ifndef PIROUETTE_PIPELINES_BLOB_EM_LAYOUT_H
 #define PIROUETTE_PIPELINES_BLOB_EM_LAYOUT_H  // include guard, not #pragma once: GLSL includes this too
 #include "pipelines/shared_layout.h"
 
 #define BLOB_EM_GROUP_SIZE 64             // invocations per workgroup, both shaders
 #define BLOB_EM_VOXELS_PER_INVOCATION 8   // E-step voxels held per invocation
-#define BLOB_EM_BLOBS_PER_INVOCATION 4    // blobs whose statistics one invocation gathers
+#define BLOB_EM_BLOBS_PER_INVOCATION 2    // blobs whose statistics one invocation gathers
 #define BLOB_EM_TILE_VOXELS 1024          // voxels per accumulate workgroup, 512 per E-step batch
-#define BLOB_EM_MAX_BLOBS 64              // blobs per hypothesis: one invocation each
+#define BLOB_EM_MAX_BLOBS 64              // blobs per hypothesis: one update invocation each
 #define BLOB_EM_BINDING_VOXELS 0
 #define BLOB_EM_BINDING_BLOBS 1
 #define BLOB_EM_BINDING_DENSITIES 2

@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdlib>
 
 namespace pirouette::blob_em {
 namespace {
@@ -73,25 +72,20 @@ void BlobFitterVulkan::fit(const FitOptions& options) {
 
 void BlobFitterVulkan::record(const FitOptions& options) {
   const uint32_t tiles = tilesFor(voxel_count_);
+  const uint32_t fitted_offset = hypotheses_ * blobs_;
   EmParams params = paramsFor(options, voxel_count_, hypotheses_, blobs_);
-  static const bool profile = false;  // TEMPORARY
   batch_.begin();
-  if (!profile) batch_.beginStage("blob_em");
+  batch_.beginStage("blob_em");
   for (uint32_t iteration = 0; iteration < options.iterations; ++iteration) {
-    params.previous_offset = iteration == 0 ? 0 : hypotheses_ * blobs_;
+    params.previous_offset = iteration == 0 ? 0 : fitted_offset;
     params.mode = BLOB_EM_MODE_FIT;
-    if (profile) batch_.beginStage("accumulate");
     batch_.dispatch(accumulate_, gpu::CommandBatch::bytesOf(params), tiles);
-    if (profile) batch_.endStage();
     batch_.barrier();
-    if (profile) batch_.beginStage("update");
     batch_.dispatch(update_, gpu::CommandBatch::bytesOf(params), hypotheses_);
-    if (profile) batch_.endStage();
     batch_.barrier();
   }
-  params.previous_offset = options.iterations == 0 ? 0 : hypotheses_ * blobs_;
+  params.previous_offset = options.iterations == 0 ? 0 : fitted_offset;
   params.mode = BLOB_EM_MODE_LIKELIHOOD;
-  if (profile) batch_.beginStage("likelihood");
   batch_.dispatch(accumulate_, gpu::CommandBatch::bytesOf(params), tiles);
   batch_.endStage();
 }

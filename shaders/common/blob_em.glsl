@@ -1,4 +1,4 @@
-// What both blob_em shaders share: the whitened form of a blob the E-step evaluates, and the
+// The blob_em shaders' shared pieces: a blob in the whitened form the E-step evaluates, and the
 // empty partial sum.
 #ifndef PIROUETTE_SHADERS_COMMON_BLOB_EM_GLSL
 #define PIROUETTE_SHADERS_COMMON_BLOB_EM_GLSL

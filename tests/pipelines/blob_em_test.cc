@@ -317,23 +317,24 @@ TEST_F(BlobEmVulkanTest, DegenerateInputsGiveNoNaN) {
   expectDegenerateInputsHandled(fitter);
 }
 
-// Parity. The shaders run the reference's algorithm in float32, with the statistics centred at
-// the previous means and summed per tile then over tiles, and responsibilities below e^-30 of a
-// voxel's largest term dropped. Measured over 400 fresh seeds of the sizes below (body-sized
-// overlapping blobs, 5 iterations): worst differences mean 1.1e-6 m, covariance 2.2e-7 m², weight
-// 1.3e-6, colour mean 1.9e-6, colour covariance 2.3e-7, Σ_XC 1.6e-7, count 1.1e-4 relative,
-// L 7.9e-7 relative. The tolerances below leave about 10× margin.
+// Parity. The shaders run the reference's algorithm in float32: statistics centred at the previous
+// means, summed per tile and then over tiles, Cholesky in float, responsibilities below e^-30
+// dropped. EM pulls both towards the same fixed point, so the differences stay at float rounding
+// instead of growing with the iterations. Measured over 150 fresh seeds of each size below
+// (body-sized overlapping blobs, hypotheses up to 5 cm off, 5 iterations): worst differences
+// weight 1.3e-7, count 1.9e-6 × max(1, count), mean 2.2e-7 (m and colour units), covariances
+// 2.4e-8 (m², colour², m × colour), L 2.1e-7 relative. The tolerances leave about 10× margin.
 struct ParityTolerance {
-  double mean = 1e-5;       // m, and colour units
-  double covariance = 3e-6; // m², colour², m·colour
-  double weight = 2e-5;
-  double count = 2e-3;      // relative (+ 1e-3 voxel absolute)
-  double log_likelihood = 1e-5;  // relative
+  double weight = 2e-6;
+  double count = 2e-5;       // × max(1, count)
+  double mean = 2e-6;        // m, and colour units
+  double covariance = 2e-7;  // m², colour², m × colour
+  double log_likelihood = 2e-6;  // × max(1, |L|)
 };
 
 void expectSameBlob(const ColourBlob& expected, const ColourBlob& actual, const ParityTolerance& tol) {
   EXPECT_NEAR(actual.weight, expected.weight, tol.weight);
-  EXPECT_NEAR(actual.count, expected.count, 1e-3 + tol.count * expected.count);
+  EXPECT_NEAR(actual.count, expected.count, tol.count * std::max(1.0, expected.count));
   EXPECT_LT((actual.shape.mean - expected.shape.mean).cwiseAbs().maxCoeff(), tol.mean);
   EXPECT_LT((actual.colour_mean - expected.colour_mean).cwiseAbs().maxCoeff(), tol.mean);
   EXPECT_LT((actual.shape.cov - expected.shape.cov).cwiseAbs().maxCoeff(), tol.covariance);
@@ -396,12 +397,20 @@ TEST_P(BlobEmParity, VulkanMatchesTheCpuReference) {
   copyInputs(reference, vulkan);
   const BlobFitResult actual = vulkan.run(options);
   expectSameFit(expected, actual, ParityTolerance{});
+  for (const HypothesisFit& fit : actual.hypotheses) {
+    EXPECT_TRUE(allFinite(fit));
+    for (const ColourBlob& b : fit.blobs) EXPECT_TRUE(isSymmetricPositiveDefinite(b.shape.cov) && isSymmetricPositiveDefinite(b.colour_cov));
+  }
   // Same inputs, same device: the same bits (no atomics in the sums).
   const BlobFitResult& again = vulkan.run(options);
   for (std::size_t h = 0; h < actual.hypotheses.size(); ++h) {
     EXPECT_EQ(again.hypotheses[h].log_likelihood, actual.hypotheses[h].log_likelihood);
     EXPECT_EQ(again.hypotheses[h].blobs.back().shape.cov, actual.hypotheses[h].blobs.back().shape.cov);
   }
+  // No iterations: the initial blobs, scored.
+  options.iterations = 0;
+  const BlobFitResult& unfitted = reference.run(options);
+  expectSameFit(unfitted, vulkan.run(options), ParityTolerance{});
 }
 
 INSTANTIATE_TEST_SUITE_P(BlobEmSizes, BlobEmParity,
@@ -466,35 +475,4 @@ TEST(BlobEmInputs, BadInputsThrowWithAClearMessage) {
 }
 
 }  // namespace
-}  // namespace pirouette::blob_em
-// TEMPORARY profiling
-#include <sys/resource.h>
-namespace pirouette::blob_em {
-double cpuSeconds() {
-  rusage u;
-  getrusage(RUSAGE_SELF, &u);
-  return u.ru_utime.tv_sec + u.ru_utime.tv_usec * 1e-6 + u.ru_stime.tv_sec + u.ru_stime.tv_usec * 1e-6;
-}
-TEST(BlobEmProfile, Stages) {
-  auto ctx = std::make_shared<gpu::Context>();
-  BlobFitterVulkan fitter(ctx);
-  const uint32_t n = std::getenv("PN") ? std::atoi(std::getenv("PN")) : 12000;
-  const uint32_t b = std::getenv("PB") ? std::atoi(std::getenv("PB")) : 24;
-  fitter.resize(n, 4, b);
-  Rng rng(1);
-  fillSyntheticProblem(fitter, rng, n);
-  for (uint32_t iterations : {0u, 1u, 5u}) {
-    FitOptions options;
-    options.iterations = iterations;
-    fitter.run(options);
-    const int runs = 20;
-    double best = 1e9;
-    const double c0 = cpuSeconds();
-    for (int r = 0; r < runs; ++r) {
-      fitter.run(options);
-      best = std::min(best, fitter.timings()[0].ms);
-    }
-    std::printf("PROF I=%u cpu_ms_per_fit %.2f best_device_ms %.2f\n", iterations, (cpuSeconds() - c0) * 1e3 / runs, best);
-  }
-}
 }  // namespace pirouette::blob_em

@@ -1,0 +1,117 @@
+// The tracker end to end, as a user runs it: the built-in choreography learned, its test phrase
+// filmed in the studio, tracked with no ground truth, then scored against the ground truth.
+#include <filesystem>
+#include <fstream>
+#include <regex>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "support/run_cli.h"
+
+namespace pirouette {
+namespace {
+
+using testing::runCli;
+
+constexpr int kFrames = 60;
+constexpr int kBlackoutFirst = 30, kBlackoutEnd = 40;  // the lights go out for a third of a second
+
+class CliTrack : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = std::filesystem::temp_directory_path() / ("pirouette_track_cli_" + std::to_string(::getpid()));
+    std::filesystem::remove_all(dir_);
+    std::filesystem::create_directories(dir_);
+    const std::string d = dir_.string();
+    for (const std::string& step :
+         {"choreo training --duration 60 -o " + d + "/training.bvh", "learn -o " + d + "/model.motion " + d + "/training.bvh",
+          "choreo test -o " + d + "/test.bvh",
+          "render --motion " + d + "/test.bvh -o " + d + "/seq --frames 0:" + std::to_string(kFrames) + " --background-frames 5"}) {
+      const auto result = runCli(step);
+      ASSERT_EQ(result.exit_code, 0) << step << "\n" << result.err;
+    }
+  }
+  static void TearDownTestSuite() { std::filesystem::remove_all(dir_); }
+
+  static double summaryValue(const std::string& line, const std::string& key) {
+    std::smatch match;
+    const std::regex pattern(key + "=([0-9.]+)");
+    if (!std::regex_search(line, match, pattern)) return NAN;
+    return std::stod(match[1]);
+  }
+
+  static std::vector<nlohmann::json> track(const std::filesystem::path& out) {
+    std::vector<nlohmann::json> frames;
+    std::ifstream in(out / "track.jsonl");
+    for (std::string line; std::getline(in, line);) frames.push_back(nlohmann::json::parse(line));
+    return frames;
+  }
+
+  static inline std::filesystem::path dir_;
+};
+
+// The accuracy bounds are what the tracker reaches today (closing note of the tracker issue),
+// not the paper's: they guard against regressions and against a tracker that is not on the
+// body at all (the rest pose at the origin scores > 700 mm here).
+TEST_F(CliTrack, TracksTheTestPhraseWithoutGroundTruthAndScoresIt) {
+  const std::string d = dir_.string();
+  const auto tracked = runCli("track " + d + "/seq --model " + d + "/model.motion -o " + d + "/out");
+  ASSERT_EQ(tracked.exit_code, 0) << tracked.err;
+  EXPECT_NE(tracked.out.find("track frames=60 filter=vlmm particles=1000"), std::string::npos) << tracked.out;
+  for (const char* file : {"track.jsonl", "joints3d.csv", "poses.bvh", "run.json", "appearance.txt"})
+    EXPECT_TRUE(std::filesystem::exists(dir_ / "out" / file)) << file;
+  EXPECT_EQ(track(dir_ / "out").size(), static_cast<std::size_t>(kFrames));
+  const auto scored = runCli("eval " + d + "/out " + d + "/seq");
+  ASSERT_EQ(scored.exit_code, 0) << scored.err;
+  EXPECT_LT(summaryValue(scored.out, "max_joint_mm_avg"), 600) << scored.out;
+  EXPECT_LT(summaryValue(scored.out, "mean_joint_mm_avg"), 250) << scored.out;
+  EXPECT_EQ(summaryValue(scored.out, "lost_frames"), 0) << scored.out;
+  EXPECT_TRUE(std::filesystem::exists(dir_ / "out" / "error.png"));
+  EXPECT_TRUE(std::filesystem::exists(dir_ / "out" / "report.json"));
+}
+
+TEST_F(CliTrack, ABlackoutIsFlaggedLostAndRecoveredFrom) {
+  const std::filesystem::path seq = dir_ / "dark";
+  std::filesystem::copy(dir_ / "seq", seq, std::filesystem::copy_options::recursive);
+  for (const auto& camera : std::filesystem::directory_iterator(seq / "images")) {
+    for (int f = kBlackoutFirst; f < kBlackoutEnd; ++f) {
+      const auto path = camera.path() / cv::format("%06d.png", f);
+      cv::Mat image = cv::imread(path.string());
+      image.setTo(cv::Scalar::all(0));
+      ASSERT_TRUE(cv::imwrite(path.string(), image));
+    }
+  }
+  const auto tracked = runCli("track " + seq.string() + " --model " + dir_.string() + "/model.motion -o " +
+                              (dir_ / "dark_out").string());
+  ASSERT_EQ(tracked.exit_code, 0) << tracked.err;
+  const auto frames = track(dir_ / "dark_out");
+  ASSERT_EQ(frames.size(), static_cast<std::size_t>(kFrames));
+  for (const auto& frame : frames) {
+    const int f = frame.at("frame");
+    if (f < kBlackoutFirst) EXPECT_FALSE(frame.at("lost").get<bool>()) << "frame " << f;
+    if (f >= kBlackoutFirst && f < kBlackoutEnd) EXPECT_TRUE(frame.at("lost").get<bool>()) << "frame " << f;
+  }
+  // The recovery search runs on the first frame with light again and takes hold there.
+  EXPECT_TRUE(frames[kBlackoutEnd].at("recovered").get<bool>());
+  EXPECT_FALSE(frames[kBlackoutEnd].at("lost").get<bool>());
+  EXPECT_NE(tracked.err.find("recovered"), std::string::npos) << tracked.err;
+}
+
+TEST_F(CliTrack, BadInputsAreClearErrors) {
+  const std::string d = dir_.string();
+  auto bad = runCli("track " + d + "/seq --model " + d + "/nope.motion -o " + d + "/bad");
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE(bad.err.find("nope.motion"), std::string::npos) << bad.err;
+  bad = runCli("track " + d + "/seq --model " + d + "/model.motion -o " + d + "/bad --filter kalman");
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE(bad.err.find("unknown filter 'kalman'"), std::string::npos) << bad.err;
+  bad = runCli("track " + d + "/seq --model " + d + "/model.motion -o " + d + "/bad --frames 70:80");
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE(bad.err.find("--frames 70:80"), std::string::npos) << bad.err;
+  EXPECT_FALSE(std::filesystem::exists(dir_ / "bad" / "track.jsonl"));
+}
+
+}  // namespace
+}  // namespace pirouette
