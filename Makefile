@@ -9,7 +9,8 @@ PIROUETTE := ./$(BUILD_DIR)/pirouette
 
 # The built-in default, nothing downloaded: dance the built-in choreography, learn a behaviour
 # model from it, film the held-out test phrase in the studio, carve one frame's visual hull,
-# then evaluate a particle batch on the device. (The tracker joins this chain when it exists.)
+# track the first five seconds without ground truth and score them, compare the VLMM tracker
+# with both baselines on the first three, then evaluate a particle batch on the device.
 demo: build
 	@mkdir -p $(DEMO)
 	$(PIROUETTE) choreo training -o $(DEMO)/training.bvh
@@ -18,6 +19,10 @@ demo: build
 	$(PIROUETTE) learn --eval $(DEMO)/choreo.motion $(DEMO)/test.bvh | tail -1
 	$(PIROUETTE) render --motion $(DEMO)/test.bvh -o $(DEMO)/test-seq --force
 	$(PIROUETTE) hull $(DEMO)/test-seq --frame 300 -o $(DEMO)/hull.ply --overlay $(DEMO)/hull.png
+	$(PIROUETTE) track $(DEMO)/test-seq --model $(DEMO)/choreo.motion -o $(DEMO)/track --frames 0:150 --force
+	$(PIROUETTE) eval $(DEMO)/track $(DEMO)/test-seq
+	$(PIROUETTE) compare $(DEMO)/test-seq --model $(DEMO)/choreo.motion -o $(DEMO)/compare --frames 0:90 --force
+	@echo "pictures: $(DEMO)/hull.png $(DEMO)/track/error.png $(DEMO)/compare/compare.png; motion: $(DEMO)/track/poses.bvh"
 	$(PIROUETTE) demo
 
 test: build

@@ -19,7 +19,7 @@
 //
 // Two implementations behind one interface: BlobFitterCpu (the reference, double) and
 // BlobFitterVulkan (shaders/blob_em_*.comp, one command buffer per fit). Inputs are written in
-// place into the pass's own buffers (persistently mapped on Vulkan); a fit allocates nothing.
+// place into the pass's own buffers (persistently mapped on Vulkan); only resize() allocates.
 #include <cstdint>
 #include <memory>
 #include <span>

@@ -26,7 +26,7 @@ class CliTrack : public ::testing::Test {
     std::filesystem::create_directories(dir_);
     const std::string d = dir_.string();
     for (const std::string& step :
-         {"choreo training --duration 60 -o " + d + "/training.bvh", "learn -o " + d + "/model.motion " + d + "/training.bvh",
+         {"choreo training --duration 120 -o " + d + "/training.bvh", "learn -o " + d + "/model.motion " + d + "/training.bvh",
           "choreo test -o " + d + "/test.bvh",
           "render --motion " + d + "/test.bvh -o " + d + "/seq --frames 0:" + std::to_string(kFrames) + " --background-frames 5"}) {
       const auto result = runCli(step);
@@ -52,9 +52,10 @@ class CliTrack : public ::testing::Test {
   static inline std::filesystem::path dir_;
 };
 
-// The accuracy bounds are what the tracker reaches today (closing note of the tracker issue),
-// not the paper's: they guard against regressions and against a tracker that is not on the
-// body at all (the rest pose at the origin scores > 700 mm here).
+// The accuracy bounds are what the tracker reaches today with some margin — measured 269 mm
+// average max-joint and 98 mm mean-joint error on lavapipe (closing note of the tracker issue)
+// — not the paper's 13 mm: they guard against regressions and against a tracker that is not
+// on the body at all (the rest pose at the origin scores > 700 mm here).
 TEST_F(CliTrack, TracksTheTestPhraseWithoutGroundTruthAndScoresIt) {
   const std::string d = dir_.string();
   const auto tracked = runCli("track " + d + "/seq --model " + d + "/model.motion -o " + d + "/out");
@@ -65,8 +66,8 @@ TEST_F(CliTrack, TracksTheTestPhraseWithoutGroundTruthAndScoresIt) {
   EXPECT_EQ(track(dir_ / "out").size(), static_cast<std::size_t>(kFrames));
   const auto scored = runCli("eval " + d + "/out " + d + "/seq");
   ASSERT_EQ(scored.exit_code, 0) << scored.err;
-  EXPECT_LT(summaryValue(scored.out, "max_joint_mm_avg"), 600) << scored.out;
-  EXPECT_LT(summaryValue(scored.out, "mean_joint_mm_avg"), 250) << scored.out;
+  EXPECT_LT(summaryValue(scored.out, "max_joint_mm_avg"), 400) << scored.out;
+  EXPECT_LT(summaryValue(scored.out, "mean_joint_mm_avg"), 150) << scored.out;
   EXPECT_EQ(summaryValue(scored.out, "lost_frames"), 0) << scored.out;
   EXPECT_TRUE(std::filesystem::exists(dir_ / "out" / "error.png"));
   EXPECT_TRUE(std::filesystem::exists(dir_ / "out" / "report.json"));
@@ -90,8 +91,11 @@ TEST_F(CliTrack, ABlackoutIsFlaggedLostAndRecoveredFrom) {
   ASSERT_EQ(frames.size(), static_cast<std::size_t>(kFrames));
   for (const auto& frame : frames) {
     const int f = frame.at("frame");
-    if (f < kBlackoutFirst) EXPECT_FALSE(frame.at("lost").get<bool>()) << "frame " << f;
-    if (f >= kBlackoutFirst && f < kBlackoutEnd) EXPECT_TRUE(frame.at("lost").get<bool>()) << "frame " << f;
+    if (f < kBlackoutFirst) {
+      EXPECT_FALSE(frame.at("lost").get<bool>()) << "frame " << f;
+    } else if (f < kBlackoutEnd) {
+      EXPECT_TRUE(frame.at("lost").get<bool>()) << "frame " << f;
+    }
   }
   // The recovery search runs on the first frame with light again and takes hold there.
   EXPECT_TRUE(frames[kBlackoutEnd].at("recovered").get<bool>());
