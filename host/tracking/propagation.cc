@@ -5,31 +5,9 @@
 #include <numeric>
 
 #include "core/error.h"
+#include "core/sampling.h"
 
 namespace pirouette::tracking {
-namespace {
-
-Eigen::VectorXd standardNormal(Eigen::Index size, Rng& rng) {
-  Eigen::VectorXd z(size);
-  for (Eigen::Index i = 0; i < size; ++i) z[i] = rng.normal();
-  return z;
-}
-
-// Index drawn ∝ exp(log_weights).
-int drawFromLogWeights(std::span<const double> log_weights, Rng& rng) {
-  const double top = *std::max_element(log_weights.begin(), log_weights.end());
-  double total = 0.0;
-  for (const double w : log_weights) total += std::exp(w - top);
-  double u = rng.uniform() * total;
-  for (std::size_t k = 0; k < log_weights.size(); ++k) {
-    u -= std::exp(log_weights[k] - top);
-    if (u <= 0) return static_cast<int>(k);
-  }
-  return static_cast<int>(log_weights.size()) - 1;
-}
-
-}  // namespace
-
 Propagator::Propagator(const motion::MotionModel& model, const body::BodyModel& body, PropagationOptions options)
     : model_(model), options_(options), joints_(static_cast<int>(body.dofs().size())) {
   if (model.dimension() != 2 * joints_) throw Error("the motion model was learned for another body model");
