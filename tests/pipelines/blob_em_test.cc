@@ -10,11 +10,13 @@
 #include <vector>
 
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 
 #include "core/error.h"
 #include "pipelines/blob_em/blob_em_cpu.h"
 #include "pipelines/blob_em/blob_em_vulkan.h"
 #include "support/parity.h"
+#include "support/run_cli.h"
 #include "support/test_seed.h"
 
 namespace pirouette::blob_em {
@@ -171,7 +173,7 @@ TEST(BlobEmCpu, RecoversAKnownMixtureFromPerturbedStarts) {
       SCOPED_TRACE("blob " + std::to_string(j));
       const ColourBlob& truth = problem.truth[j];
       const double n = truth.weight * problem.voxels.size();
-      // 6 standard errors: 90 comparisons per run may not fail by chance.
+      // 6 standard errors: over a hundred comparisons per run may not fail by chance.
       EXPECT_NEAR(fit.blobs[j].count, n, 6 * std::sqrt(n));
       EXPECT_NEAR(fit.blobs[j].weight, truth.weight, 6 * std::sqrt(truth.weight / problem.voxels.size()));
       expectRecovered(fit.blobs[j], truth, n, options, 6);
@@ -363,7 +365,7 @@ void expectSameFit(const BlobFitResult& expected, const BlobFitResult& actual, c
 
 struct ParityCase {
   uint32_t voxels, hypotheses, blobs;
-  bool ghosts;  // 5 % uniformly scattered ghost voxels and the outlier term on
+  bool ghosts;  // a tenth of the voxels scattered as ghosts, and the outlier term on
 };
 
 // Body-sized blobs (fillSyntheticProblem's), hypotheses perturbed by up to 5 cm, and with
@@ -441,6 +443,20 @@ TEST(BlobEmFactory, AFitterKeepsItsDeviceAliveAfterTheBackendIsGone) {
   fitter->resize(500, 1, 3);
   fillSyntheticProblem(*fitter, rng, 500);
   EXPECT_TRUE(allFinite(fitter->run(FitOptions{}).hypotheses[0]));
+}
+
+TEST(BlobEmBench, JsonHasBothBackendsAndTheyAgree) {
+  const auto result = testing::runCli("bench blobs --json --seconds 0.01 --voxels 2000 --blobs 8 --hypotheses 2 --iterations 3",
+                                      "PIROUETTE_VALIDATION=1");
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  const auto report = nlohmann::json::parse(result.out);
+  EXPECT_EQ(report["voxels"], 2000);
+  EXPECT_EQ(report["vulkan"]["dispatches_per_fit"], 7);
+  EXPECT_GT(report["cpu"]["median_ms"].get<double>(), 0.0);
+  EXPECT_GT(report["vulkan"]["device_median_ms"].get<double>(), 0.0);
+  EXPECT_NEAR(report["vulkan"]["best_log_likelihood_per_voxel"].get<double>(),
+              report["cpu"]["best_log_likelihood_per_voxel"].get<double>(), 1e-4);
+  EXPECT_LT(report["vulkan"]["vs_cpu"]["max_mean_difference_m"].get<double>(), 1e-5);
 }
 
 TEST(BlobEmInputs, BadInputsThrowWithAClearMessage) {
