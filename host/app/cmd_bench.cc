@@ -11,6 +11,7 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
+#include "app/bench_timing.h"
 #include "app/commands.h"
 #include "core/parallel.h"
 #include "core/timer.h"
@@ -28,30 +29,8 @@ struct BenchKlOptions {
   bool json = false;
 };
 
-struct Measurement {
-  std::size_t repeats = 0;
-  double median_ms = 0.0;
-  double min_ms = 0.0;
-  double device_median_ms = 0.0;  // timestamps; equals median_ms on the CPU
-};
-
-double median(std::vector<double> values) {
-  std::sort(values.begin(), values.end());
-  return values[values.size() / 2];
-}
-
 Measurement measure(particle_kl::ParticleKl& pass, double min_seconds) {
-  pass.run();  // warm caches and threads
-  std::vector<double> wall, device;
-  const Stopwatch total;
-  while (wall.size() < 5 || total.seconds() < min_seconds) {
-    const Stopwatch watch;
-    pass.run();
-    wall.push_back(watch.seconds() * 1e3);
-    const auto timings = pass.timings();
-    device.push_back(timings.empty() ? wall.back() : timings.front().ms);
-  }
-  return {wall.size(), median(wall), *std::min_element(wall.begin(), wall.end()), median(device)};
+  return app::measure([&] { pass.run(); }, [&] { return pass.timings(); }, min_seconds);
 }
 
 nlohmann::json toJson(const Measurement& m, uint32_t particles) {

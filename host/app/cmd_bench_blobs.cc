@@ -11,6 +11,7 @@
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 
+#include "app/bench_timing.h"
 #include "app/commands.h"
 #include "core/parallel.h"
 #include "core/timer.h"
@@ -30,30 +31,8 @@ struct BenchBlobsOptions {
   bool json = false;
 };
 
-struct Measurement {
-  std::size_t repeats = 0;
-  double median_ms = 0.0;
-  double min_ms = 0.0;
-  double device_median_ms = 0.0;  // timestamps; equals median_ms on the CPU
-};
-
-double median(std::vector<double> values) {
-  std::sort(values.begin(), values.end());
-  return values[values.size() / 2];
-}
-
 Measurement measure(blob_em::BlobFitter& fitter, const blob_em::FitOptions& options, double min_seconds) {
-  fitter.run(options);  // warm caches and threads
-  std::vector<double> wall, device;
-  const Stopwatch total;
-  while (wall.size() < 5 || total.seconds() < min_seconds) {
-    const Stopwatch watch;
-    fitter.run(options);
-    wall.push_back(watch.seconds() * 1e3);
-    const auto timings = fitter.timings();
-    device.push_back(timings.empty() ? wall.back() : timings.front().ms);
-  }
-  return {wall.size(), median(wall), *std::min_element(wall.begin(), wall.end()), median(device)};
+  return app::measure([&] { fitter.run(options); }, [&] { return fitter.timings(); }, min_seconds);
 }
 
 nlohmann::json toJson(const Measurement& m, const blob_em::BlobFitResult& result) {

@@ -15,6 +15,7 @@
 #include "core/error.h"
 #include "core/text_lines.h"
 #include "io/render_sequence.h"
+#include "support/error_of.h"
 #include "support/run_cli.h"
 
 namespace pirouette::io {
@@ -22,15 +23,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-template <typename Action>
-std::string errorOf(Action&& action) {
-  try {
-    action();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
+using testing::errorOf;
 
 // Known errors: every joint is off by (3, −4, 12) mm (|·| = 13 mm), the first joint by twice
 // that, so each frame's max is 26 mm and its mean (26 + 18·13) / 19 mm.

@@ -24,6 +24,7 @@
 #include "core/text_lines.h"
 #include "io/render_sequence.h"
 #include "io/rig.h"
+#include "support/error_of.h"
 #include "support/mutate.h"
 #include "support/opencv_projection.h"
 #include "support/shared_data.h"
@@ -38,15 +39,7 @@ constexpr int kWidth = 96, kHeight = 72, kCameras = 2, kFrames = 3, kBackgroundF
 constexpr double kFps = 25.0;  // not kDefaultSequenceFps, so reading it back means something
 
 // The message of the Error `action` throws ("" when it throws none).
-template <typename Action>
-std::string errorOf(Action&& action) {
-  try {
-    action();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
+using testing::errorOf;
 
 #define EXPECT_ERROR_WITH(action, text)                                                     \
   do {                                                                                      \

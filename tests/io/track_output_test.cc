@@ -17,6 +17,7 @@
 #include "core/random.h"
 #include "core/text_lines.h"
 #include "io/render_sequence.h"
+#include "support/error_of.h"
 #include "support/mutate.h"
 #include "support/test_seed.h"
 
@@ -26,15 +27,7 @@ namespace {
 namespace fs = std::filesystem;
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
-template <typename Action>
-std::string errorOf(Action&& action) {
-  try {
-    action();
-  } catch (const Error& e) {
-    return e.what();
-  }
-  return "";
-}
+using testing::errorOf;
 
 class TempDir {
  public:
