@@ -16,10 +16,6 @@ constexpr double kDegree = std::numbers::pi / 180.0;
 constexpr int kMaxDofsPerJoint = 2;  // paper §2.1: no redundant configurations
 const char* const kRootNames[kRootDofs] = {"root.x", "root.y", "root.z", "root.yaw", "root.pitch", "root.roll"};
 
-Eigen::Vector3d vectorAt(const TextLines& file, const TextLine& line, std::size_t first) {
-  return {file.number(line, first), file.number(line, first + 1), file.number(line, first + 2)};
-}
-
 Eigen::Vector3d axisNamed(const TextLines& file, const TextLine& line, std::string_view name) {
   if (name == "x") return Eigen::Vector3d::UnitX();
   if (name == "y") return Eigen::Vector3d::UnitY();
@@ -48,8 +44,8 @@ BodyModel BodyModel::parse(std::string_view text, const std::string& source_name
         if (segment.parent < 0) file.fail(line, fmt::format("parent '{}' is not defined above", line.fields[2]));
       }
       if (model.segments_.empty() && segment.parent != -1) file.fail(line, "the first segment must be the root ('-')");
-      segment.joint_offset = vectorAt(file, line, 3);
-      segment.bone = vectorAt(file, line, 6);
+      segment.joint_offset = file.vector3(line, 3);
+      segment.bone = file.vector3(line, 6);
       model.segments_.push_back(std::move(segment));
     } else if (kind == "dof") {
       file.expectFieldCount(line, 6);
@@ -76,7 +72,7 @@ BodyModel BodyModel::parse(std::string_view text, const std::string& source_name
       blob.segment = model.findSegment(line.fields[1]);
       if (blob.segment < 0) file.fail(line, fmt::format("segment '{}' is not defined above", line.fields[1]));
       blob.offset = file.number(line, 2);
-      blob.sigma = vectorAt(file, line, 3);
+      blob.sigma = file.vector3(line, 3);
       if (!(blob.sigma.array() > 0).all()) file.fail(line, "blob sizes must be > 0");
       model.blobs_.push_back(blob);
     } else {

@@ -6,6 +6,8 @@
 #include <string_view>
 #include <vector>
 
+#include <Eigen/Core>
+
 namespace pirouette {
 
 // The whole file as bytes; throws Error "path: cannot open" when it cannot be read.
@@ -30,6 +32,10 @@ class TextLines {
   [[noreturn]] void fail(const TextLine& line, const std::string& what) const;
   void expectFieldCount(const TextLine& line, std::size_t count) const;
   double number(const TextLine& line, std::size_t field) const;
+  // Fields first, first + 1, first + 2 as a vector.
+  Eigen::Vector3d vector3(const TextLine& line, std::size_t first) const {
+    return {number(line, first), number(line, first + 1), number(line, first + 2)};
+  }
 
  private:
   std::string text_;

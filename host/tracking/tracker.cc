@@ -307,25 +307,6 @@ void Tracker::learnAppearance() {
   learning_poses_.clear();
 }
 
-void Tracker::start(const Eigen::VectorXd& pose) {
-  if (pose.size() != subject_.poseSize()) throw Error("start: the pose does not fit the body model");
-  const int joints = static_cast<int>(subject_.dofs().size());
-  Eigen::MatrixXd feature = Eigen::MatrixXd::Zero(1, 2 * joints);
-  feature.leftCols(joints) = pose.tail(joints).transpose();
-  const int cluster = model_.labels(feature).front();
-  Particle particle;
-  particle.global = pose.head<6>();
-  particle.feature = feature.row(0).transpose();
-  particle.cluster = cluster;
-  particle.state = model_.vlmm.next(model_.vlmm.startState(), cluster);
-  particles_.assign(options_.particles, particle);
-  weights_.assign(particles_.size(), 1.0 / static_cast<double>(particles_.size()));
-  last_pose_ = pose;
-  last_cluster_ = cluster;
-  last_state_ = particle.state;
-  tracking_ = ever_tracked_ = true;
-}
-
 FrameEstimate Tracker::step(const Voxels& voxels) {
   FrameEstimate out;
   out.voxels = static_cast<int>(voxels.size());

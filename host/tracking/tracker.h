@@ -103,13 +103,9 @@ class Tracker {
           blob_em::BlobFitter& fitter, particle_kl::ParticleKl& evaluator, TrackerOptions options);
 
   FrameEstimate step(const Voxels& voxels);
-  // Starts from a known pose instead of searching on the first frame (e.g. a calibration
-  // T-pose): every particle at `pose`, zero velocity, in the cluster that explains it best.
-  void start(const Eigen::VectorXd& pose);
 
   const vision::AppearanceModel& appearance() const { return appearance_; }
   const body::BodyModel& subject() const { return subject_; }
-  const std::vector<Particle>& particles() const { return particles_; }
 
  private:
   struct Fit {

@@ -127,10 +127,6 @@ AppearanceBlob merge(const AppearanceBlob& a, const AppearanceBlob& b, double le
   return m;
 }
 
-Eigen::Vector3d vectorAt(const TextLines& file, const TextLine& line, std::size_t first) {
-  return {file.number(line, first), file.number(line, first + 1), file.number(line, first + 2)};
-}
-
 }  // namespace
 
 Eigen::Matrix3d boneFrame(const body::Segment& segment) {
@@ -277,10 +273,10 @@ AppearanceModel AppearanceModel::parse(std::string_view text, const std::string&
     b.segment = body.findSegment(line.fields[1]);
     if (b.segment < 0) file.fail(line, fmt::format("the body model has no segment '{}'", line.fields[1]));
     b.offset = file.number(line, 2);
-    b.sigma = vectorAt(file, line, 3);
+    b.sigma = file.vector3(line, 3);
     b.weight = file.number(line, 6);
-    b.colour_mean = vectorAt(file, line, 7);
-    const Eigen::Vector3d diag = vectorAt(file, line, 10), off = vectorAt(file, line, 13);
+    b.colour_mean = file.vector3(line, 7);
+    const Eigen::Vector3d diag = file.vector3(line, 10), off = file.vector3(line, 13);
     b.colour_cov << diag.x(), off.x(), off.y(), off.x(), diag.y(), off.z(), off.y(), off.z(), diag.z();
     b.from_split = file.number(line, 16) != 0;
     if (!(b.sigma.array() > 0).all() || !b.sigma.allFinite()) file.fail(line, "blob sizes must be finite and > 0");
