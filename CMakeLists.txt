@@ -115,6 +115,7 @@ target_compile_definitions(pirouette_compute PRIVATE VULKAN_HPP_ENABLE_DYNAMIC_L
 
 # --- pirouette_tracking: particle filters, the per-frame tracker (no Vulkan header) ---------
 add_library(pirouette_tracking STATIC
+  host/tracking/blob_observer.cc
   host/tracking/propagation.cc
   host/tracking/resample.cc
   host/tracking/tracker.cc

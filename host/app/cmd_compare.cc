@@ -52,7 +52,7 @@ void runCompare(const GlobalOptions& global, const CompareCli& cli) {
     options.foreground = cli.foreground;
     options.tracker.filter = tracking::parseFilterKind(filter);
     options.tracker.particles = defaultParticles(options.tracker.filter);
-    options.tracker.voxel = cli.voxel;
+    options.tracker.observation.voxel = cli.voxel;
     options.tracker.seed = global.seed;
     TrackSession session(global, options);
     Run run{filter, options.tracker.particles, trackInto(session, cli.frames, dir / filter, cli.force), {}};

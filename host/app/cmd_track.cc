@@ -33,7 +33,7 @@ void runTrack(const GlobalOptions& global, const TrackCli& cli) {
   options.foreground = cli.foreground;
   options.tracker.filter = tracking::parseFilterKind(cli.filter);
   options.tracker.particles = cli.particles > 0 ? cli.particles : defaultParticles(options.tracker.filter);
-  options.tracker.voxel = cli.voxel;
+  options.tracker.observation.voxel = cli.voxel;
   options.tracker.seed = global.seed;
   TrackSession session(global, options);
   const TrackSummary summary = trackInto(session, cli.frames, cli.output, cli.force);

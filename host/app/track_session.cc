@@ -55,7 +55,7 @@ body::BodyModel subjectOf(const io::Sequence& sequence) {
 
 TrackSession::TrackSession(const GlobalOptions& global, const TrackSessionOptions& options)
     : sequence_(io::Sequence::open(options.sequence)),
-      observation_(carve::observe(sequence_, options.tracker.voxel, carve::parseForegroundSource(options.foreground))),
+      observation_(carve::observe(sequence_, options.tracker.observation.voxel, carve::parseForegroundSource(options.foreground))),
       backend_(openBackend(global)),
       carver_(carve::createVoxelCarver(backend_)),
       fitter_(blob_em::createBlobFitter(backend_)),
@@ -73,7 +73,7 @@ TrackSession::TrackSession(const GlobalOptions& global, const TrackSessionOption
                      {"model", options.model},
                      {"appearance", options.appearance.empty() ? "learned" : options.appearance},
                      {"particles", options.tracker.particles},
-                     {"voxel_m", options.tracker.voxel},
+                     {"voxel_m", options.tracker.observation.voxel},
                      {"foreground", observation_.foreground},
                      {"seed", options.tracker.seed},
                      {"backend", backend_.describe()}};

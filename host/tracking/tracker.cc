@@ -16,12 +16,6 @@
 namespace pirouette::tracking {
 namespace {
 
-constexpr double kColourFloor = 0.02;
-// Log-likelihood per voxel within which blob fits count as explaining the hull equally well:
-// EM from right and wrong starts differs by ~0.25 nats/voxel on the studio's frames, and a
-// start whose blobs found no voxels (and so never moved) falls well below.
-constexpr double kFitTolerance = 0.25;  // sd of a flat colour: sensor noise and 8-bit steps
-
 // A per-particle generator, so parallel propagation is deterministic for any thread count.
 Rng particleRng(std::uint64_t frame_seed, std::size_t particle) {
   return Rng(frame_seed ^ (0x9E3779B97F4A7C15ull * (particle + 1)));
@@ -35,10 +29,6 @@ Eigen::Vector3d blobCentroid(const std::vector<ColourBlob>& blobs) {
   double total = 0;
   for (const ColourBlob& b : blobs) sum += b.weight * b.shape.mean, total += b.weight;
   return sum / total;
-}
-
-double gaussianEntropyTerm(const Eigen::Matrix3d& cov) {  // −(average log-likelihood) of an ML Gaussian
-  return 0.5 * (std::log((2 * M_PI * cov).determinant()) + 3.0);
 }
 
 }  // namespace
@@ -63,8 +53,7 @@ Tracker::Tracker(body::BodyModel subject, const motion::MotionModel& model, visi
                  blob_em::BlobFitter& fitter, particle_kl::ParticleKl& evaluator, TrackerOptions options)
     : subject_(std::move(subject)),
       model_(model),
-      appearance_(std::move(appearance)),
-      fitter_(fitter),
+      observer_(subject_, std::move(appearance), fitter, options.observation),
       evaluator_(evaluator),
       options_(options),
       propagator_(model, subject_, options.propagation),
@@ -72,89 +61,6 @@ Tracker::Tracker(body::BodyModel subject, const motion::MotionModel& model, visi
   if (options_.particles < 1) throw Error("the tracker needs at least one particle");
   if (options_.hypotheses < 1) throw Error("blob EM needs at least one hypothesis");
   last_pose_ = subject_.restPose();
-}
-
-double Tracker::singleGaussianLogLikelihood(const Voxels& voxels) const {
-  const std::size_t n = voxels.size();
-  Eigen::Vector3d mx = Eigen::Vector3d::Zero(), mc = Eigen::Vector3d::Zero();
-  for (std::size_t i = 0; i < n; ++i) mx += voxels.positions[i].cast<double>(), mc += voxels.colours[i].cast<double>();
-  mx /= n, mc /= n;
-  Eigen::Matrix3d cx = Eigen::Matrix3d::Zero(), cc = Eigen::Matrix3d::Zero();
-  for (std::size_t i = 0; i < n; ++i) {
-    const Eigen::Vector3d dx = voxels.positions[i].cast<double>() - mx, dc = voxels.colours[i].cast<double>() - mc;
-    cx += dx * dx.transpose(), cc += dc * dc.transpose();
-  }
-  cx = cx / n + Eigen::Matrix3d::Identity() * options_.voxel * options_.voxel / 12;
-  cc = cc / n + Eigen::Matrix3d::Identity() * kColourFloor * kColourFloor;
-  return -gaussianEntropyTerm(cx) - gaussianEntropyTerm(cc);
-}
-
-Tracker::Fit Tracker::fitFrom(const std::vector<Eigen::VectorXd>& poses, std::vector<double>* scores) {
-  const auto blobs = static_cast<std::uint32_t>(appearance_.size());
-  const auto hypotheses = static_cast<std::uint32_t>(poses.size());
-  const auto count = static_cast<std::uint32_t>(voxels_->size());
-  // Resizing allocates: it happens when the search's batch comes or goes, or the hull grows.
-  if (fitter_.hypothesisCount() != hypotheses || fitter_.maxVoxels() < count || fitter_.blobCount() != blobs) {
-    fitter_.resize(std::max(fitter_.maxVoxels(), count + count / 2), hypotheses, blobs);
-    voxels_written_ = false;
-  }
-  if (!voxels_written_) {
-    std::span<blob_em::EmVoxel> slots = fitter_.voxels();
-    for (std::uint32_t i = 0; i < count; ++i)
-      slots[i] = blob_em::packVoxel(voxels_->positions[i].cast<double>(), voxels_->colours[i].cast<double>());
-    fitter_.setVoxelCount(count);
-    voxels_written_ = true;
-  }
-  std::vector<std::vector<Blob>> starts(hypotheses);
-  for (std::uint32_t h = 0; h < hypotheses; ++h) {
-    const auto placed = appearance_.place(body::forwardKinematics(subject_, poses[h]));
-    for (std::uint32_t b = 0; b < blobs; ++b) {
-      ColourBlob blob = placed[b];
-      starts[h].push_back({blob.shape, blob.weight});
-      blob.weight *= 1.0 - fit_options_.outlier_weight;
-      fitter_.initialBlob(h, b) = blob_em::packBlob(blob);
-    }
-  }
-  const blob_em::BlobFitResult& results = fitter_.run(fit_options_);
-  // How far EM had to pull each hypothesis' blobs: D_KL(F_h‖G_h) of eq. 6.
-  std::vector<double> divergence(hypotheses);
-  for (std::uint32_t h = 0; h < hypotheses; ++h) {
-    const std::vector<ColourBlob>& fitted = results.hypotheses[h].blobs;
-    double total = 0;
-    for (const ColourBlob& g : fitted) total += g.weight;
-    std::vector<Blob> observed;
-    bool usable = true;  // float M-steps can leave a starved blob's covariance singular
-    for (const ColourBlob& g : fitted) {
-      observed.push_back({g.shape, g.weight / total});
-      usable = usable && isSymmetricPositiveDefinite(g.shape.cov);
-    }
-    divergence[h] = usable ? matchedMixtureKl(starts[h], observed) : INFINITY;
-  }
-  // Among the fits that explain the voxels about as well as the best one, the most consistent.
-  double best_fit = -INFINITY;
-  for (const auto& h : results.hypotheses) best_fit = std::max(best_fit, h.log_likelihood_per_voxel);
-  std::vector<double> score(hypotheses);
-  for (std::uint32_t h = 0; h < hypotheses; ++h) {
-    const bool explains = results.hypotheses[h].log_likelihood_per_voxel >= best_fit - kFitTolerance;
-    score[h] = explains && std::isfinite(divergence[h]) ? -divergence[h] : -INFINITY;
-  }
-  const auto best = static_cast<std::uint32_t>(std::max_element(score.begin(), score.end()) - score.begin());
-  if (scores) *scores = score;
-  return {results.hypotheses[best].blobs, results.hypotheses[best].log_likelihood_per_voxel};
-}
-
-void Tracker::loadVoxels(const Voxels& voxels) {
-  // The outlier density: uniform over the hull's box (grown by 10 cm) × the colour cube.
-  Eigen::Vector3f lo = Eigen::Vector3f::Constant(INFINITY), hi = -lo;
-  for (const Eigen::Vector3f& p : voxels.positions) lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
-  const double volume = ((hi - lo).cast<double>().array() + 0.2).prod();
-  fit_options_.iterations = static_cast<std::uint32_t>(options_.em_iterations);
-  fit_options_.outlier_weight = options_.outlier_weight;
-  fit_options_.outlier_log_density = -std::log(volume);
-  fit_options_.voxel_size = options_.voxel;
-  fit_options_.colour_floor = kColourFloor;
-  voxels_ = &voxels;
-  voxels_written_ = false;
 }
 
 void Tracker::search(const Voxels& voxels, FrameEstimate& out) {
@@ -169,14 +75,14 @@ void Tracker::search(const Voxels& voxels, FrameEstimate& out) {
       Global global = Global::Zero();
       global[3] = wrapAngle(2 * M_PI * j / headings);
       Eigen::VectorXd pose = propagator_.clusterPose(k, global);
-      const Eigen::Vector3d centre = blobCentroid(appearance_.place(body::forwardKinematics(subject_, pose)));
+      const Eigen::Vector3d centre = blobCentroid(observer_.appearance().place(body::forwardKinematics(subject_, pose)));
       global.head<3>() = centroid - centre;
       poses.push_back(propagator_.clusterPose(k, global));
       origins.push_back({k, global});
     }
   }
   std::vector<double> scores;
-  const Fit best = fitFrom(poses, &scores);
+  const BlobFit best = observer_.fit(poses, &scores);
   // Bias toward the best fits by rank (scale-free): weight halves every 2 ranks.
   std::vector<int> order(scores.size());
   std::iota(order.begin(), order.end(), 0);
@@ -194,6 +100,7 @@ void Tracker::search(const Voxels& voxels, FrameEstimate& out) {
   }
   out.observed = best.blobs;
   out.log_likelihood = best.log_likelihood;
+  out.fit_gain = best.gain;
 }
 
 void Tracker::propagateAll() {
@@ -220,7 +127,7 @@ void Tracker::propagateAll() {
 }
 
 void Tracker::evaluate(const std::vector<ColourBlob>& observed, int layer_count, FrameEstimate& out) {
-  const auto blobs = static_cast<std::uint32_t>(appearance_.size());
+  const auto blobs = static_cast<std::uint32_t>(appearance().size());
   const auto count = static_cast<std::uint32_t>(particles_.size());
   if (evaluator_.particleCount() != count || evaluator_.blobCount() != blobs) evaluator_.resize(count, blobs);
   double observed_weight = 0;
@@ -232,7 +139,7 @@ void Tracker::evaluate(const std::vector<ColourBlob>& observed, int layer_count,
     parallelFor(count, [&](std::size_t begin, std::size_t end) {
       std::vector<Blob> shapes(blobs);
       for (std::size_t p = begin; p < end; ++p) {
-        appearance_.placeShapes(body::forwardKinematics(subject_, propagator_.pose(particles_[p])), shapes);
+        appearance().placeShapes(body::forwardKinematics(subject_, propagator_.pose(particles_[p])), shapes);
         for (std::uint32_t b = 0; b < blobs; ++b) {
           evaluator_.modelBlob(static_cast<std::uint32_t>(p), b) = particle_kl::packModelBlob(shapes[b]);
         }
@@ -289,39 +196,18 @@ void Tracker::resample() {
   weights_.assign(particles_.size(), 1.0 / static_cast<double>(particles_.size()));
 }
 
-void Tracker::learnAppearance() {
-  constexpr int kRounds = 3;  // a split settles in one more round; more would only shuffle
-  for (int round = 0; round < kRounds; ++round) {
-    std::vector<std::vector<body::SegmentFrame>> frames;
-    std::vector<std::vector<ColourBlob>> fits;
-    for (std::size_t f = 0; f < learning_voxels_.size(); ++f) {
-      loadVoxels(learning_voxels_[f]);
-      frames.push_back(body::forwardKinematics(subject_, learning_poses_[f]));
-      fits.push_back(fitFrom({learning_poses_[f]}).blobs);
-    }
-    const int changes = appearance_.learn(subject_, frames, fits);
-    spdlog::info("appearance: round {}: {} blobs, {} split or merged", round + 1, appearance_.size(), changes);
-    if (changes == 0) break;
-  }
-  learning_voxels_.clear();
-  learning_poses_.clear();
-}
-
 FrameEstimate Tracker::step(const Voxels& voxels) {
   FrameEstimate out;
   out.voxels = static_cast<int>(voxels.size());
   const int frame = frame_++;
-  const double hull_volume = static_cast<double>(voxels.size()) * std::pow(options_.voxel, 3);
-  if (static_cast<int>(voxels.size()) < options_.min_voxels || hull_volume > options_.max_hull_volume) {
-    if (tracking_) spdlog::info("frame {}: lost ({} voxels, {:.2f} m³: no body to fit)", frame, voxels.size(), hull_volume);
+  if (const Presence presence = observer_.load(voxels); presence != Presence::kBody) {
+    if (tracking_) spdlog::info("frame {}: lost ({} voxels: {})", frame, voxels.size(), toString(presence));
     out.lost = true;
     out.pose = last_pose_;
     tracking_ = false;
     return out;
   }
   Stopwatch watch;
-  loadVoxels(voxels);
-  const double single = singleGaussianLogLikelihood(voxels);
   if (tracking_) {
     propagateAll();
     out.timings.push_back({"propagate", watch.lap() * 1e3});
@@ -330,22 +216,21 @@ FrameEstimate Tracker::step(const Voxels& voxels) {
       for (const int k : propagator_.predictedClusters(last_state_, last_cluster_, options_.hypotheses - 1))
         poses.push_back(propagator_.clusterPose(k, last_pose_.head<6>()));
     }
-    const Fit fit = fitFrom(poses);
+    const BlobFit fit = observer_.fit(poses);
     out.observed = fit.blobs;
     out.log_likelihood = fit.log_likelihood;
-    out.fit_gain = fit.log_likelihood - single;
+    out.fit_gain = fit.gain;
     out.timings.push_back({"blob_em", watch.lap() * 1e3});
-    if (out.fit_gain < options_.lost_gain) {
+    if (observer_.lost(fit)) {
       out.lost = true;
-      spdlog::info("frame {}: lost (blob fit gain {:.3f} nats/voxel < {:.3f}); searching every cluster", frame,
-                out.fit_gain, options_.lost_gain);
+      spdlog::info("frame {}: lost (blob fit gain {:.3f} nats/voxel < {:.3f}); searching every cluster", frame, fit.gain,
+                   options_.observation.lost_gain);
     }
   }
   if (!tracking_ || out.lost) {
     search(voxels, out);
-    out.fit_gain = out.log_likelihood - single;
     out.timings.push_back({"search", watch.lap() * 1e3});
-    if (out.fit_gain < options_.lost_gain) {
+    if (out.fit_gain < options_.observation.lost_gain) {
       out.lost = true;
       tracking_ = false;
       out.pose = last_pose_;
@@ -360,11 +245,13 @@ FrameEstimate Tracker::step(const Voxels& voxels) {
   resample();
   out.timings.push_back({"resample", watch.lap() * 1e3});
   tracking_ = ever_tracked_ = true;
-  if (options_.appearance_frames > 0 && !appearance_.learned()) {
+  if (options_.appearance_frames > 0 && !appearance().learned()) {
     learning_voxels_.push_back(voxels);
     learning_poses_.push_back(out.pose);
     if (static_cast<int>(learning_voxels_.size()) >= options_.appearance_frames) {
-      learnAppearance();
+      observer_.learnAppearance(learning_voxels_, learning_poses_);
+      learning_voxels_.clear();
+      learning_poses_.clear();
       out.timings.push_back({"appearance", watch.lap() * 1e3});
     }
   }

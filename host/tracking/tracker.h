@@ -13,23 +13,11 @@
 //   4. appearance: during the first frames the blob fits at the estimated poses are kept; then
 //      the appearance model learns colours and splits/merges its blobs (appearance.h).
 //
-// Which hypothesis' fit becomes G: the paper keeps the maximum-likelihood one. Measured here,
-// EM moves blobs onto the voxels from almost any start, so the likelihoods of right and wrong
-// starts differ by less than their noise (frame 0 of the choreography's test phrase: the start
-// turned by 315° fits better than the true heading), while D_KL(F_h‖G_h) — how far EM had to
-// pull the start's blobs — is 0.8 at the true heading against ≥ 1.8 at every other, in all of
-// four frames tried. So G is, among the fits within 0.25 nats/voxel of the best likelihood
-// (a start whose blobs found no voxels never moves, and must not win), the one that kept
-// closest to its hypothesis.
+// Which fit becomes G, and the failure test: blob_observer.h.
 //
 // Initialisation and recovery, without ground truth (§5.3): blob EM from every cluster's
 // centre pose at several headings around the hull's centroid; the particles are spread over
 // the clusters with a bias toward the best fits, and their VLMM states reset.
-//
-// Failure test: L/N − L₁/N, the log-likelihood per voxel of the best mixture minus that of one
-// Gaussian (space × colour) fitted to all voxels. Both move alike when the subject or the voxel
-// size scales, so one threshold serves: a mixture that explains the hull no better than a
-// single blob has lost the body.
 //
 // The estimate: the weighted mean of the particles (yaw averaged on the circle) — the weights
 // are tempered to a fixed effective sample size, which keeps them on one mode in practice.
@@ -45,6 +33,7 @@
 #include "motion/motion_model.h"
 #include "pipelines/blob_em/blob_em.h"
 #include "pipelines/particle_kl/particle_kl.h"
+#include "tracking/blob_observer.h"
 #include "tracking/propagation.h"
 #include "vision/appearance.h"
 
@@ -60,26 +49,13 @@ struct TrackerOptions {
   int layers = 5;               // annealed baseline
   double diffusion = 0.05;      // condensation/annealed: Gaussian sd per joint angle (rad)
   PropagationOptions propagation;
+  ObserverOptions observation;  // blob EM, the failure test, the voxel size
   int hypotheses = 4;           // blob EM per frame: the estimate + VLMM predictions
-  int em_iterations = 5;
   int search_headings = 8;      // initialisation/recovery: headings per cluster
-  double outlier_weight = 0.05;  // the visual hull's ghost volume, for blob EM
   double survival = 0.1;        // ρ: tempered weights keep ρ·N effective particles
   double max_beta = 200;
-  double lost_gain = 0.25;      // nats per voxel over one Gaussian; below: lost
-  int min_voxels = 100;         // fewer: nothing to track (lost)
-  // More hull than this is no body (a person is ~0.07 m³, ~0.15 with the ghosts of 4 cameras):
-  // the lights went out or the background changed, and the frame is lost.
-  double max_hull_volume = 0.6;  // m³
   int appearance_frames = 8;    // frames collected before the appearance is learned; 0: never
-  double voxel = 0.02;          // m, the hull's voxel size
   std::uint64_t seed = 1;
-};
-
-struct Voxels {
-  std::vector<Eigen::Vector3f> positions;  // voxel centres, m
-  std::vector<Eigen::Vector3f> colours;    // RGB in [0, 1]
-  std::size_t size() const { return positions.size(); }
 };
 
 struct FrameEstimate {
@@ -104,31 +80,19 @@ class Tracker {
 
   FrameEstimate step(const Voxels& voxels);
 
-  const vision::AppearanceModel& appearance() const { return appearance_; }
+  const vision::AppearanceModel& appearance() const { return observer_.appearance(); }
   const body::BodyModel& subject() const { return subject_; }
 
  private:
-  struct Fit {
-    std::vector<ColourBlob> blobs;
-    double log_likelihood = 0;  // per voxel
-  };
-
-  void loadVoxels(const Voxels& voxels);  // for the fits that follow; `voxels` must outlive them
-  // Blob EM from the given poses; the fit chosen as above, and every hypothesis' score
-  // (−D_KL(F_h‖G_h), −∞ for those that explain the voxels too poorly).
-  Fit fitFrom(const std::vector<Eigen::VectorXd>& poses, std::vector<double>* scores = nullptr);
   void search(const Voxels& voxels, FrameEstimate& out);
   void propagateAll();
   void evaluate(const std::vector<ColourBlob>& observed, int layer_count, FrameEstimate& out);
   void estimate(FrameEstimate& out);
   void resample();
-  void learnAppearance();
-  double singleGaussianLogLikelihood(const Voxels& voxels) const;
 
   body::BodyModel subject_;
   const motion::MotionModel& model_;
-  vision::AppearanceModel appearance_;
-  blob_em::BlobFitter& fitter_;
+  BlobObserver observer_;
   particle_kl::ParticleKl& evaluator_;
   TrackerOptions options_;
   Propagator propagator_;
@@ -141,9 +105,6 @@ class Tracker {
   bool tracking_ = false;  // false: the next frame searches (first frame, or lost)
   bool ever_tracked_ = false;
   int frame_ = 0;
-  const Voxels* voxels_ = nullptr;  // the frame's, for blob EM (loadVoxels)
-  bool voxels_written_ = false;     // into the fitter's buffer
-  blob_em::FitOptions fit_options_;
   // Appearance learning: the frames' voxels and estimated poses.
   std::vector<Voxels> learning_voxels_;
   std::vector<Eigen::VectorXd> learning_poses_;

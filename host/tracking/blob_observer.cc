@@ -1,0 +1,156 @@
+#include "tracking/blob_observer.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <Eigen/LU>
+#include <spdlog/spdlog.h>
+
+#include "body/kinematics.h"
+#include "core/error.h"
+#include "core/gaussian.h"
+
+namespace pirouette::tracking {
+namespace {
+
+constexpr double kColourFloor = 0.02;  // sd of a flat colour: sensor noise and 8-bit steps
+// Log-likelihood per voxel within which blob fits count as explaining the hull equally well:
+// EM from right and wrong starts differs by ~0.25 nats/voxel on the studio's frames, and a
+// start whose blobs found no voxels (and so never moved) falls well below.
+constexpr double kFitTolerance = 0.25;
+
+double gaussianEntropyTerm(const Eigen::Matrix3d& cov) {  // −(average log-likelihood) of an ML Gaussian
+  return 0.5 * (std::log((2 * M_PI * cov).determinant()) + 3.0);
+}
+
+}  // namespace
+
+std::string toString(Presence presence) {
+  switch (presence) {
+    case Presence::kBody: return "body";
+    case Presence::kTooFewVoxels: return "too few voxels";
+    case Presence::kTooMuchHull: return "too much hull";
+  }
+  return "?";
+}
+
+BlobObserver::BlobObserver(const body::BodyModel& subject, vision::AppearanceModel appearance, blob_em::BlobFitter& fitter,
+                           ObserverOptions options)
+    : subject_(subject), appearance_(std::move(appearance)), fitter_(fitter), options_(options) {
+  if (options_.em_iterations < 1) throw Error("blob EM needs at least one iteration");
+}
+
+double BlobObserver::singleGaussianLogLikelihood(const Voxels& voxels) const {
+  const std::size_t n = voxels.size();
+  Eigen::Vector3d mx = Eigen::Vector3d::Zero(), mc = Eigen::Vector3d::Zero();
+  for (std::size_t i = 0; i < n; ++i) mx += voxels.positions[i].cast<double>(), mc += voxels.colours[i].cast<double>();
+  mx /= n, mc /= n;
+  Eigen::Matrix3d cx = Eigen::Matrix3d::Zero(), cc = Eigen::Matrix3d::Zero();
+  for (std::size_t i = 0; i < n; ++i) {
+    const Eigen::Vector3d dx = voxels.positions[i].cast<double>() - mx, dc = voxels.colours[i].cast<double>() - mc;
+    cx += dx * dx.transpose(), cc += dc * dc.transpose();
+  }
+  cx = cx / n + Eigen::Matrix3d::Identity() * options_.voxel * options_.voxel / 12;
+  cc = cc / n + Eigen::Matrix3d::Identity() * kColourFloor * kColourFloor;
+  return -gaussianEntropyTerm(cx) - gaussianEntropyTerm(cc);
+}
+
+Presence BlobObserver::load(const Voxels& voxels) {
+  voxels_ = &voxels;
+  voxels_written_ = false;
+  const double volume = static_cast<double>(voxels.size()) * std::pow(options_.voxel, 3);
+  if (static_cast<int>(voxels.size()) < options_.min_voxels) return Presence::kTooFewVoxels;
+  if (volume > options_.max_hull_volume) return Presence::kTooMuchHull;
+  // The outlier density: uniform over the hull's box (grown by 10 cm) × the colour cube.
+  Eigen::Vector3f lo = Eigen::Vector3f::Constant(INFINITY), hi = -lo;
+  for (const Eigen::Vector3f& p : voxels.positions) lo = lo.cwiseMin(p), hi = hi.cwiseMax(p);
+  const double box = ((hi - lo).cast<double>().array() + 0.2).prod();
+  fit_options_.iterations = static_cast<std::uint32_t>(options_.em_iterations);
+  fit_options_.outlier_weight = options_.outlier_weight;
+  fit_options_.outlier_log_density = -std::log(box);
+  fit_options_.voxel_size = options_.voxel;
+  fit_options_.colour_floor = kColourFloor;
+  single_ = singleGaussianLogLikelihood(voxels);
+  return Presence::kBody;
+}
+
+BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector<double>* scores) {
+  if (voxels_ == nullptr) throw Error("blob EM before any voxels were loaded");
+  if (poses.empty()) throw Error("blob EM needs at least one hypothesis");
+  const auto blobs = static_cast<std::uint32_t>(appearance_.size());
+  const auto hypotheses = static_cast<std::uint32_t>(poses.size());
+  const auto count = static_cast<std::uint32_t>(voxels_->size());
+  // Resizing allocates: it happens when the search's batch comes or goes, or the hull grows.
+  if (fitter_.hypothesisCount() != hypotheses || fitter_.maxVoxels() < count || fitter_.blobCount() != blobs) {
+    fitter_.resize(std::max(fitter_.maxVoxels(), count + count / 2), hypotheses, blobs);
+    voxels_written_ = false;
+  }
+  if (!voxels_written_) {
+    std::span<blob_em::EmVoxel> slots = fitter_.voxels();
+    for (std::uint32_t i = 0; i < count; ++i)
+      slots[i] = blob_em::packVoxel(voxels_->positions[i].cast<double>(), voxels_->colours[i].cast<double>());
+    fitter_.setVoxelCount(count);
+    voxels_written_ = true;
+  }
+  std::vector<std::vector<Blob>> starts(hypotheses);
+  for (std::uint32_t h = 0; h < hypotheses; ++h) {
+    const auto placed = appearance_.place(body::forwardKinematics(subject_, poses[h]));
+    for (std::uint32_t b = 0; b < blobs; ++b) {
+      ColourBlob blob = placed[b];
+      starts[h].push_back({blob.shape, blob.weight});
+      blob.weight *= 1.0 - fit_options_.outlier_weight;
+      fitter_.initialBlob(h, b) = blob_em::packBlob(blob);
+    }
+  }
+  const blob_em::BlobFitResult& results = fitter_.run(fit_options_);
+  // How far EM had to pull each hypothesis' blobs: D_KL(F_h‖G_h) of eq. 6.
+  std::vector<double> divergence(hypotheses);
+  for (std::uint32_t h = 0; h < hypotheses; ++h) {
+    const std::vector<ColourBlob>& fitted = results.hypotheses[h].blobs;
+    double total = 0;
+    for (const ColourBlob& g : fitted) total += g.weight;
+    std::vector<Blob> observed;
+    bool usable = true;  // float M-steps can leave a starved blob's covariance singular
+    for (const ColourBlob& g : fitted) {
+      observed.push_back({g.shape, g.weight / total});
+      usable = usable && isSymmetricPositiveDefinite(g.shape.cov);
+    }
+    divergence[h] = usable ? matchedMixtureKl(starts[h], observed) : INFINITY;
+  }
+  // Among the fits that explain the voxels about as well as the best one, the most consistent.
+  double best_fit = -INFINITY;
+  for (const auto& h : results.hypotheses) best_fit = std::max(best_fit, h.log_likelihood_per_voxel);
+  std::vector<double> score(hypotheses);
+  for (std::uint32_t h = 0; h < hypotheses; ++h) {
+    const bool explains = results.hypotheses[h].log_likelihood_per_voxel >= best_fit - kFitTolerance;
+    score[h] = explains && std::isfinite(divergence[h]) ? -divergence[h] : -INFINITY;
+  }
+  const auto best = static_cast<std::uint32_t>(std::max_element(score.begin(), score.end()) - score.begin());
+  if (scores) *scores = score;
+  const double log_likelihood = results.hypotheses[best].log_likelihood_per_voxel;
+  return {results.hypotheses[best].blobs, log_likelihood, log_likelihood - single_, static_cast<int>(best)};
+}
+
+int BlobObserver::learnAppearance(const std::vector<Voxels>& frames, const std::vector<Eigen::VectorXd>& poses) {
+  if (frames.size() != poses.size()) throw Error("appearance learning needs one pose per frame");
+  constexpr int kRounds = 3;  // a split settles in one more round; more would only shuffle
+  int total = 0;
+  for (int round = 0; round < kRounds; ++round) {
+    std::vector<std::vector<body::SegmentFrame>> segment_frames;
+    std::vector<std::vector<ColourBlob>> fits;
+    for (std::size_t f = 0; f < frames.size(); ++f) {
+      if (load(frames[f]) != Presence::kBody) continue;
+      segment_frames.push_back(body::forwardKinematics(subject_, poses[f]));
+      fits.push_back(fit({poses[f]}).blobs);
+    }
+    if (fits.empty()) throw Error("appearance learning: no frame holds a body");
+    const int changes = appearance_.learn(subject_, segment_frames, fits);
+    total += changes;
+    spdlog::info("appearance: round {}: {} blobs, {} split or merged", round + 1, appearance_.size(), changes);
+    if (changes == 0) break;
+  }
+  voxels_ = nullptr;  // the learning frames' voxels belong to the caller
+  return total;
+}
+
+}  // namespace pirouette::tracking

@@ -1,0 +1,93 @@
+#pragma once
+// The observation half of the fast likelihood (paper §5.1, §5.3): the frame's coloured voxels,
+// the observed mixture G fitted to them by blob EM from pose hypotheses, the failure test, and
+// the appearance model learned from fits at known poses. The tracker drives it with its own
+// hypotheses; `pirouette blobs` drives it with given poses (the ground truth or a track).
+//
+// Which hypothesis' fit becomes G: the paper keeps the maximum-likelihood one. Measured here,
+// EM moves blobs onto the voxels from almost any start, so the likelihoods of right and wrong
+// starts differ by less than their noise (frame 0 of the choreography's test phrase: the start
+// turned by 315° fits better than the true heading), while D_KL(F_h‖G_h) — how far EM had to
+// pull the start's blobs — is 0.8 at the true heading against ≥ 1.8 at every other, in all of
+// four frames tried. So G is, among the fits within 0.25 nats/voxel of the best likelihood
+// (a start whose blobs found no voxels never moves, and must not win), the one that kept
+// closest to its hypothesis.
+//
+// Failure test: L/N − L₁/N, the log-likelihood per voxel of the chosen mixture minus that of
+// one Gaussian (space × colour) fitted to all voxels. Both move alike when the subject or the
+// voxel size scales, so one threshold serves: a mixture that explains the hull no better than
+// a single blob has lost the body. A hull too small or too big to be a person is no body either.
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "body/body_model.h"
+#include "core/colour_blob.h"
+#include "pipelines/blob_em/blob_em.h"
+#include "vision/appearance.h"
+
+namespace pirouette::tracking {
+
+struct Voxels {
+  std::vector<Eigen::Vector3f> positions;  // voxel centres, m
+  std::vector<Eigen::Vector3f> colours;    // RGB in [0, 1]
+  std::size_t size() const { return positions.size(); }
+};
+
+struct ObserverOptions {
+  int em_iterations = 5;
+  double outlier_weight = 0.05;  // the visual hull's ghost volume, for blob EM
+  double lost_gain = 0.25;       // nats per voxel over one Gaussian; below: lost
+  int min_voxels = 100;          // fewer: nothing to track (lost)
+  // More hull than this is no body (a person is ~0.07 m³, ~0.15 with the ghosts of 4 cameras):
+  // the lights went out or the background changed, and the frame is lost.
+  double max_hull_volume = 0.6;  // m³
+  double voxel = 0.02;           // m, the hull's voxel size
+};
+
+// Whether a frame's hull can hold a body at all.
+enum class Presence { kBody, kTooFewVoxels, kTooMuchHull };
+std::string toString(Presence presence);
+
+struct BlobFit {
+  std::vector<ColourBlob> blobs;  // G, in model-blob order
+  double log_likelihood = 0;      // per voxel
+  double gain = 0;                // the failure test's statistic, nats per voxel
+  int hypothesis = 0;             // the start it came from
+};
+
+class BlobObserver {
+ public:
+  // `fitter` is the blob EM pass of one backend.
+  BlobObserver(const body::BodyModel& subject, vision::AppearanceModel appearance, blob_em::BlobFitter& fitter,
+               ObserverOptions options);
+
+  // Takes a frame's voxels for the fits that follow; `voxels` must outlive them.
+  Presence load(const Voxels& voxels);
+  // Blob EM from the given poses, the fit chosen as above; `scores` gets every hypothesis'
+  // −D_KL(F_h‖G_h), −∞ for those that explain the voxels too poorly.
+  BlobFit fit(const std::vector<Eigen::VectorXd>& poses, std::vector<double>* scores = nullptr);
+  bool lost(const BlobFit& fit) const { return fit.gain < options_.lost_gain; }
+
+  // Learns the appearance from frames whose poses are known, in rounds of fit → learn until the
+  // split/merge settles. Returns the number of blobs split or merged in all.
+  int learnAppearance(const std::vector<Voxels>& frames, const std::vector<Eigen::VectorXd>& poses);
+
+  const vision::AppearanceModel& appearance() const { return appearance_; }
+  const ObserverOptions& options() const { return options_; }
+
+ private:
+  double singleGaussianLogLikelihood(const Voxels& voxels) const;
+
+  const body::BodyModel& subject_;
+  vision::AppearanceModel appearance_;
+  blob_em::BlobFitter& fitter_;
+  ObserverOptions options_;
+  blob_em::FitOptions fit_options_;
+  const Voxels* voxels_ = nullptr;
+  bool voxels_written_ = false;  // into the fitter's buffer
+  double single_ = 0;            // the loaded frame's one-Gaussian log-likelihood per voxel
+};
+
+}  // namespace pirouette::tracking
