@@ -126,6 +126,7 @@ target_link_libraries(pirouette_tracking PUBLIC pirouette_compute pirouette_visi
 add_executable(pirouette
   host/app/main.cc
   host/app/cmd_bench.cc
+  host/app/cmd_blobs.cc
   host/app/cmd_bench_blobs.cc
   host/app/cmd_bench_render.cc
   host/app/bvh_input.cc

@@ -34,5 +34,6 @@ void addBenchBlobsCommand(CLI::App& bench, const GlobalOptions& options);  // un
 void addEvalCommand(CLI::App& app, const GlobalOptions& options);
 void addTrackCommand(CLI::App& app, const GlobalOptions& options);
 void addCompareCommand(CLI::App& app, const GlobalOptions& options);
+void addBlobsCommand(CLI::App& app, const GlobalOptions& options);
 
 }  // namespace pirouette::app

@@ -49,6 +49,7 @@ int run(int argc, char** argv) {
   addChoreoCommand(app, options);
   addRenderCommand(app, options);
   addHullCommand(app, options);
+  addBlobsCommand(app, options);
   addEvalCommand(app, options);
   addTrackCommand(app, options);
   addCompareCommand(app, options);

@@ -13,6 +13,10 @@
 namespace pirouette::app {
 namespace {
 
+Eigen::Vector3d vector3(const nlohmann::json& j) { return {j.at(0).get<double>(), j.at(1).get<double>(), j.at(2).get<double>()}; }
+
+}  // namespace
+
 tracking::Voxels voxelsOf(const carve::CarveGrid& grid, const carve::CarveResult& hull) {
   tracking::Voxels voxels;
   voxels.positions.reserve(hull.voxels.size());
@@ -23,10 +27,6 @@ tracking::Voxels voxelsOf(const carve::CarveGrid& grid, const carve::CarveResult
   }
   return voxels;
 }
-
-Eigen::Vector3d vector3(const nlohmann::json& j) { return {j.at(0).get<double>(), j.at(1).get<double>(), j.at(2).get<double>()}; }
-
-}  // namespace
 
 int defaultParticles(tracking::FilterKind filter) {
   return filter == tracking::FilterKind::kCondensation ? 5000 : 1000;

@@ -26,6 +26,9 @@ struct TrackSessionOptions {
   tracking::TrackerOptions tracker;
 };
 
+// A carved hull as the tracker's voxels: centres (m) and colours in [0, 1].
+tracking::Voxels voxelsOf(const carve::CarveGrid& grid, const carve::CarveResult& hull);
+
 // Particles per filter when none are asked for: the paper's §6 set-up.
 int defaultParticles(tracking::FilterKind filter);
 

@@ -41,14 +41,19 @@ TextLines::TextLines(std::string_view text, std::string source_name) : text_(tex
   }
 }
 
-void TextLines::expectHeader(std::string_view magic, int version) const {
+int TextLines::expectHeader(std::string_view magic, int oldest, int newest) const {
   if (lines_.empty() || lines_.front().fields.front() != magic) {
     throw fileError(source_, lines_.empty() ? 1 : lines_.front().number,
-                    fmt::format("not a {} file (the first line must be '{} {}')", magic, magic, version));
+                    fmt::format("not a {} file (the first line must be '{} {}')", magic, magic, newest));
   }
   const TextLine& header = lines_.front();
   expectFieldCount(header, 2);
-  if (number(header, 1) != version) fail(header, fmt::format("{} version {} is not supported (expected {})", magic, header.fields[1], version));
+  const double version = number(header, 1);
+  if (version < oldest || version > newest || version != std::floor(version)) {
+    const std::string expected = oldest == newest ? std::to_string(newest) : fmt::format("{} to {}", oldest, newest);
+    fail(header, fmt::format("{} version {} is not supported (expected {})", magic, header.fields[1], expected));
+  }
+  return static_cast<int>(version);
 }
 
 void TextLines::fail(const TextLine& line, const std::string& what) const { throw fileError(source_, line.number, what); }

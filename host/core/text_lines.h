@@ -26,7 +26,9 @@ class TextLines {
   const std::string& source() const { return source_; }
 
   // The first line must be "<magic> <version>" with a version this reader knows.
-  void expectHeader(std::string_view magic, int version) const;
+  void expectHeader(std::string_view magic, int version) const { expectHeader(magic, version, version); }
+  // … with a version from `oldest` to `newest`, which it returns (readers of older formats).
+  int expectHeader(std::string_view magic, int oldest, int newest) const;
 
   // Field parsers that throw "file:line: what" errors.
   [[noreturn]] void fail(const TextLine& line, const std::string& what) const;

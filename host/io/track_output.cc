@@ -387,4 +387,35 @@ JointTable parseJoints(const std::string& text, const std::string& source_name) 
 
 JointTable readJoints(const fs::path& path) { return parseJoints(readTextFile(path), path.string()); }
 
+std::map<int, Eigen::VectorXd> parsePoses(const std::string& text, const std::string& source_name, const body::BodyModel& body) {
+  std::string expected = "frame";
+  for (int i = 0; i < body.poseSize(); ++i) expected += "," + body.poseName(i);
+  std::map<int, Eigen::VectorXd> poses;
+  bool header = false;
+  forEachLine(text, [&](std::string_view line, int number) {
+    const Place at{source_name, number};
+    if (!header) {
+      if (trimmed(line) != expected) at.fail(fmt::format("expected the header of this body model's {} pose values ('frame,{},...'), found {}",
+                                                         body.poseSize(), body.poseName(0), inQuotes(line)));
+      header = true;
+      return;
+    }
+    if (isBlank(line)) return;
+    const std::vector<std::string_view> fields = csvFields(line);
+    if (static_cast<int>(fields.size()) != body.poseSize() + 1)
+      at.fail(fmt::format("expected {} fields (frame and the pose), found {}", body.poseSize() + 1, fields.size()));
+    const int frame = csvNumber<int>(fields[0], "frame", at);
+    if (frame < 0) at.fail(fmt::format("frame: negative: {}", frame));
+    Eigen::VectorXd pose(body.poseSize());
+    for (int i = 0; i < body.poseSize(); ++i) pose[i] = csvNumber<double>(fields[i + 1], body.poseName(i).c_str(), at);
+    if (!poses.emplace(frame, pose).second) at.fail(fmt::format("frame {} given twice", frame));
+  });
+  if (!header) throw fileError(source_name, 1, "empty: expected a header line");
+  return poses;
+}
+
+std::map<int, Eigen::VectorXd> readPoses(const fs::path& path, const body::BodyModel& body) {
+  return parsePoses(readTextFile(path), path.string(), body);
+}
+
 }  // namespace pirouette::io

@@ -95,6 +95,12 @@ std::string jointRows(int frame, const std::vector<std::string>& names, const st
 JointTable readJoints(const std::filesystem::path& path);
 JointTable parseJoints(const std::string& text, const std::string& source_name);
 
+// A poses CSV (frame,<the body model's pose names>): the renderer's groundtruth/poses.csv.
+// Returns frame → pose. Throws Error "path:line: what is wrong" on malformed input, for a header
+// that is not this body model's, and for a frame given twice.
+std::map<int, Eigen::VectorXd> readPoses(const std::filesystem::path& path, const body::BodyModel& body);
+std::map<int, Eigen::VectorXd> parsePoses(const std::string& text, const std::string& source_name, const body::BodyModel& body);
+
 // Writes `bytes` to a sibling temporary file and renames it over `path`, so readers see the
 // old file or the new one, never half of one.
 void writeFileAtomically(const std::filesystem::path& path, const std::string& bytes);

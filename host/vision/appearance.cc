@@ -22,6 +22,7 @@ constexpr double kStepPerSlope = 1.0 / kHalfNormalMean;
 // What one model blob's fits say, averaged over frames in its bone frame.
 struct BlobEvidence {
   double count = 0, weight = 0, offset = 0;
+  Eigen::Vector2d across = Eigen::Vector2d::Zero();
   Eigen::Vector3d variance = Eigen::Vector3d::Zero();
   Eigen::Vector3d colour_mean = Eigen::Vector3d::Zero();
   Eigen::Matrix3d colour_second = Eigen::Matrix3d::Zero();  // E[Λ + ννᵀ]
@@ -65,6 +66,7 @@ BlobEvidence gatherEvidence(const body::BodyModel& body, const AppearanceBlob& b
     e.count += w;
     e.weight += w * fit.weight;
     e.offset += w * local.x() / length;
+    e.across += w * local.tail<2>();
     e.variance += w * cov.diagonal();
     e.colour_mean += w * fit.colour_mean;
     e.colour_second += w * (fit.colour_cov + fit.colour_mean * fit.colour_mean.transpose());
@@ -75,6 +77,7 @@ BlobEvidence gatherEvidence(const body::BodyModel& body, const AppearanceBlob& b
   if (e.count > 0) {
     for (double* v : {&e.weight, &e.offset, &e.correlation}) *v /= e.count;
     e.variance /= e.count;
+    e.across /= e.count;
     e.colour_mean /= e.count;
     e.colour_second /= e.count;
     e.colour_slope /= e.count;
@@ -84,6 +87,7 @@ BlobEvidence gatherEvidence(const body::BodyModel& body, const AppearanceBlob& b
 
 void adopt(AppearanceBlob& blob, const BlobEvidence& e) {
   blob.offset = e.offset;
+  blob.across = e.across;
   blob.sigma = e.variance.cwiseSqrt();
   blob.colour_mean = e.colour_mean;
   blob.colour_cov = usableColourCovariance(e.colour_second - e.colour_mean * e.colour_mean.transpose());
@@ -117,6 +121,7 @@ AppearanceBlob merge(const AppearanceBlob& a, const AppearanceBlob& b, double le
   const double wa = a.weight / (a.weight + b.weight), wb = 1 - wa;
   AppearanceBlob m = a;
   m.offset = wa * a.offset + wb * b.offset;
+  m.across = wa * a.across + wb * b.across;
   const double spread = (a.offset - b.offset) * length;
   m.sigma = (wa * a.sigma.cwiseAbs2() + wb * b.sigma.cwiseAbs2()).cwiseSqrt();
   m.sigma.x() = std::sqrt(wa * a.sigma.x() * a.sigma.x() + wb * b.sigma.x() * b.sigma.x() + wa * wb * spread * spread);
@@ -160,7 +165,7 @@ void AppearanceModel::prepare(const body::BodyModel& body) {
   for (const AppearanceBlob& blob : blobs_) {
     const body::Segment& segment = body.segments().at(blob.segment);
     const Eigen::Matrix3d frame = boneFrame(segment);
-    local_mean_.push_back(blob.offset * segment.bone);
+    local_mean_.push_back(blob.offset * segment.bone + frame.rightCols<2>() * blob.across);
     local_cov_.push_back(frame * blob.sigma.cwiseAbs2().asDiagonal() * frame.transpose());
   }
 }
@@ -237,15 +242,15 @@ int AppearanceModel::learn(const body::BodyModel& body, const std::vector<std::v
 void AppearanceModel::save(const std::filesystem::path& path, const body::BodyModel& body) const {
   std::ofstream out(path);
   if (!out) throw Error(fmt::format("{}: cannot write", path.string()));
-  out << "pirouette-appearance 1\n"
+  out << "pirouette-appearance 2\n"
          "# The appearance model (paper §5.1), host/vision/appearance.h. learned: 0 = the layout's defaults.\n"
       << "learned " << (learned_ ? 1 : 0) << "\n"
-      << "# blob SEGMENT OFFSET SIGMA_ALONG SIGMA_ACROSS_1 SIGMA_ACROSS_2 WEIGHT R G B "
+      << "# blob SEGMENT OFFSET ACROSS_2 ACROSS_3 SIGMA_ALONG SIGMA_ACROSS_1 SIGMA_ACROSS_2 WEIGHT R G B "
          "CRR CGG CBB CRG CRB CGB FROM_SPLIT\n";
   for (const AppearanceBlob& b : blobs_) {
     const Eigen::Matrix3d& c = b.colour_cov;
-    out << fmt::format("blob {} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {}\n",
-                       body.segments()[b.segment].name, b.offset, b.sigma.x(), b.sigma.y(), b.sigma.z(), b.weight,
+    out << fmt::format("blob {} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {:.6g} {}\n",
+                       body.segments()[b.segment].name, b.offset, b.across.x(), b.across.y(), b.sigma.x(), b.sigma.y(), b.sigma.z(), b.weight,
                        b.colour_mean.x(), b.colour_mean.y(), b.colour_mean.z(), c(0, 0), c(1, 1), c(2, 2), c(0, 1),
                        c(0, 2), c(1, 2), b.from_split ? 1 : 0);
   }
@@ -258,7 +263,9 @@ AppearanceModel AppearanceModel::load(const std::filesystem::path& path, const b
 
 AppearanceModel AppearanceModel::parse(std::string_view text, const std::string& source_name, const body::BodyModel& body) {
   const TextLines file(text, source_name);
-  file.expectHeader("pirouette-appearance", 1);
+  // Version 1 had no offset across the bone.
+  const int version = file.expectHeader("pirouette-appearance", 1, 2);
+  const std::size_t first = version >= 2 ? 5 : 3;  // the field of SIGMA_ALONG
   AppearanceModel model;
   for (std::size_t l = 1; l < file.lines().size(); ++l) {
     const TextLine& line = file.lines()[l];
@@ -268,20 +275,22 @@ AppearanceModel AppearanceModel::parse(std::string_view text, const std::string&
       continue;
     }
     if (line.fields[0] != "blob") file.fail(line, fmt::format("unknown entry '{}' (expected learned or blob)", line.fields[0]));
-    file.expectFieldCount(line, 17);
+    file.expectFieldCount(line, first + 14);
     AppearanceBlob b;
     b.segment = body.findSegment(line.fields[1]);
     if (b.segment < 0) file.fail(line, fmt::format("the body model has no segment '{}'", line.fields[1]));
     b.offset = file.number(line, 2);
-    b.sigma = file.vector3(line, 3);
-    b.weight = file.number(line, 6);
-    b.colour_mean = file.vector3(line, 7);
-    const Eigen::Vector3d diag = file.vector3(line, 10), off = file.vector3(line, 13);
+    if (version >= 2) b.across = {file.number(line, 3), file.number(line, 4)};
+    b.sigma = file.vector3(line, first);
+    b.weight = file.number(line, first + 3);
+    b.colour_mean = file.vector3(line, first + 4);
+    const Eigen::Vector3d diag = file.vector3(line, first + 7), off = file.vector3(line, first + 10);
     b.colour_cov << diag.x(), off.x(), off.y(), off.x(), diag.y(), off.z(), off.y(), off.z(), diag.z();
-    b.from_split = file.number(line, 16) != 0;
+    b.from_split = file.number(line, first + 13) != 0;
     if (!(b.sigma.array() > 0).all() || !b.sigma.allFinite()) file.fail(line, "blob sizes must be finite and > 0");
     if (!(b.weight > 0) || !std::isfinite(b.weight)) file.fail(line, "the weight must be finite and > 0");
-    if (!std::isfinite(b.offset) || !b.colour_mean.allFinite()) file.fail(line, "offset and colour must be finite");
+    if (!std::isfinite(b.offset) || !b.across.allFinite() || !b.colour_mean.allFinite())
+      file.fail(line, "offsets and colour must be finite");
     if (!isSymmetricPositiveDefinite(b.colour_cov)) file.fail(line, "the colour covariance is not positive definite");
     model.blobs_.push_back(b);
   }

@@ -1,7 +1,9 @@
 #pragma once
 // The appearance model of paper §5.1: Gaussian blobs attached to the bones of the body model.
-// A blob keeps four shape parameters in its segment's frame — an offset along the bone and
-// three standard deviations (along the bone, then across it) — and a colour Gaussian; forward
+// A blob keeps its shape in its segment's frame — an offset along the bone, three standard
+// deviations (along the bone, then across it) and, beyond the paper, an offset across the bone
+// (the belly sits in front of the spine, a forearm's flesh off its bone line: without it the
+// model blobs of the torso miss the observed ones by 4 cm) — and a colour Gaussian; forward
 // kinematics places it in the world.
 //
 // The bone frame of a blob: e₁ along the bone; e₂ the part of the segment's x axis (the body's
@@ -32,6 +34,7 @@ namespace pirouette::vision {
 struct AppearanceBlob {
   int segment = 0;
   double offset = 0.0;                               // along the bone, a fraction of its length
+  Eigen::Vector2d across = Eigen::Vector2d::Zero();  // m, off the bone along e₂ and e₃
   Eigen::Vector3d sigma = Eigen::Vector3d::Ones();   // m, in the bone frame (e₁, e₂, e₃)
   Eigen::Vector3d colour_mean = Eigen::Vector3d::Constant(0.5);
   Eigen::Matrix3d colour_cov = Eigen::Matrix3d::Identity() * 0.25;

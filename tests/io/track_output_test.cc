@@ -312,6 +312,45 @@ TEST(ReadJoints, MalformedRowsNameTheFileAndLine) {
   EXPECT_EQ(table.frames.at(3).at("head"), Eigen::Vector3d(1.5, -2, 0.25));
 }
 
+// The renderer's groundtruth/poses.csv: the header names every pose value of the body model.
+std::string posesText(const body::BodyModel& model, const std::vector<Eigen::VectorXd>& poses) {
+  std::string text = "frame";
+  for (int i = 0; i < model.poseSize(); ++i) text += "," + model.poseName(i);
+  text += "\n";
+  for (std::size_t f = 0; f < poses.size(); ++f) {
+    text += std::to_string(f);
+    for (int i = 0; i < poses[f].size(); ++i) text += fmt::format(",{:.17g}", poses[f][i]);
+    text += "\n";
+  }
+  return text;
+}
+
+TEST(ReadPoses, ReadsTheRenderersPosesAndNamesTheLineOfWhatIsWrong) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const body::BodyModel& model = body::BodyModel::builtin();
+  std::vector<Eigen::VectorXd> poses;
+  for (int f = 0; f < 3; ++f) poses.push_back(trackFrame(model, f, rng).pose);
+  const std::string good = posesText(model, poses);
+  const auto read = parsePoses(good, "poses.csv", model);
+  ASSERT_EQ(read.size(), 3u);
+  for (int f = 0; f < 3; ++f) EXPECT_EQ(read.at(f), poses[f]) << f;
+  const std::string header = good.substr(0, good.find('\n') + 1);
+  const std::string row = good.substr(header.size(), good.find('\n', header.size()) + 1 - header.size());
+  const std::pair<std::string, std::string> cases[] = {
+      {"", "poses.csv:1: empty"},
+      {"frame,joint,x,y,z\n", "poses.csv:1: expected the header of this body model's 25 pose values"},
+      {header + "0,1,2\n", "poses.csv:2: expected 26 fields"},
+      {header + row + row, "poses.csv:3: frame 0 given twice"},
+      {header + "-1" + row.substr(1), "poses.csv:2: frame: negative"},
+      {header + row.substr(0, row.rfind(',')) + ",nan\n", "poses.csv:2: r_foot."},
+  };
+  for (const auto& [text, expected] : cases) {
+    const std::string message = errorOf([&] { parsePoses(text, "poses.csv", model); });
+    EXPECT_EQ(message.rfind(expected, 0), 0u) << text << "\n" << message;
+  }
+}
+
 // Seeded random mutation (tests/support/mutate.h): every mutant reads or throws Error.
 TEST(TrackFuzz, MutatedFilesNeverCrash) {
   PIROUETTE_FRESH_SEED(seed);
@@ -319,21 +358,26 @@ TEST(TrackFuzz, MutatedFilesNeverCrash) {
   Rng poses(seed);
   const body::BodyModel& model = body::BodyModel::builtin();
   std::string track, joints = "frame,joint,x,y,z\n";
+  std::vector<Eigen::VectorXd> pose_rows;
   std::vector<std::string> names = pointNames(model);
   for (int f = 0; f < 3; ++f) {
     TrackFrame frame = trackFrame(model, f, poses);
     track += goodLine(f) + "\n";
     joints += jointRows(f, names, frame.joints);
+    pose_rows.push_back(frame.pose);
   }
+  const std::string pose_table = posesText(model, pose_rows);
   const std::vector<std::string> tokens = {"{", "}", "[", "]", ",", ":", "\"", "null", "true", "nan", "1e999", "-1",
                                            "\"frame\"", "\"joints\"", "\"pose\"", "\n", "\r\n", "\\u0000", "18446744073709551616"};
   int rejected = 0;
   for (int i = 0; i < 3000; ++i) {
     try {
-      if (i % 2 == 0) {
+      if (i % 3 == 0) {
         parseTrack(testing::mutate(track, tokens, rng), "mutant.jsonl");
-      } else {
+      } else if (i % 3 == 1) {
         parseJoints(testing::mutate(joints, tokens, rng), "mutant.csv");
+      } else {
+        parsePoses(testing::mutate(pose_table, tokens, rng), "mutant.csv", model);
       }
     } catch (const Error& e) {
       ++rejected;

@@ -83,6 +83,36 @@ TEST(Appearance, BlobsSitOnTheirBonesWithTheirSizes) {
   }
 }
 
+// Fits that sit off the bone (the belly in front of the spine) move the model blob there: the
+// learned blob lands where the fits were, in every pose, not only on the bone line.
+TEST(Appearance, LearnsWhereBlobsSitAcrossTheBone) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  AppearanceModel model = AppearanceModel::fromLayout(body());
+  const Eigen::Vector3d shift_local(0.0, 0.03, -0.02);  // m, in each blob's bone frame (e₂, e₃)
+  auto shifted = [&](const AppearanceModel& m, const std::vector<body::SegmentFrame>& frames) {
+    std::vector<ColourBlob> out = m.place(frames);
+    for (std::size_t i = 0; i < out.size(); ++i) {
+      const int segment = m.blobs()[i].segment;
+      out[i].shape.mean += frames[segment].rotation * boneFrame(body().segments()[segment]) * shift_local;
+    }
+    return out;
+  };
+  std::vector<std::vector<body::SegmentFrame>> frames;
+  std::vector<std::vector<ColourBlob>> fits;
+  for (int f = 0; f < 4; ++f) {
+    frames.push_back(body::forwardKinematics(body(), randomPose(rng)));
+    std::vector<ColourBlob> fit = shifted(model, frames.back());
+    for (ColourBlob& b : fit) b.count = 100, b.colour_cov = Eigen::Matrix3d::Identity() * 1e-3;
+    fits.push_back(fit);
+  }
+  const AppearanceModel layout = model;
+  ASSERT_EQ(model.learn(body(), frames, fits), 0);
+  const auto test_frames = body::forwardKinematics(body(), randomPose(rng));
+  const auto expected = shifted(layout, test_frames), placed = model.place(test_frames);
+  for (std::size_t i = 0; i < placed.size(); ++i) EXPECT_LT((placed[i].shape.mean - expected[i].shape.mean).norm(), 1e-9) << i;
+}
+
 // The studio's subject: an upper arm half sleeve (blue) half skin; everything else plain.
 TEST(Appearance, SplitsATwoColouredSegmentAndNotAPlainOne) {
   PIROUETTE_FRESH_SEED(seed);
@@ -189,11 +219,19 @@ TEST(Appearance, MalformedFilesSayWhereAndNeverCrash) {
   EXPECT_EQ(message("pirouette-appearance 1\nblob l_thigh 0.5 0.1 0.1 0.1 1 0.5 0.5 0.5 -1 0.01 0.01 0 0 0 0\n"),
             "a.txt:2: the colour covariance is not positive definite");
   EXPECT_EQ(message("pirouette-appearance 1\n"), "a.txt:1: no blobs");
+  EXPECT_EQ(message("pirouette-appearance 3\n"), "a.txt:1: pirouette-appearance version 3 is not supported (expected 1 to 2)");
+  // Version 2 has the offset across the bone after the one along it; version 1 (above) has none.
+  const std::string version2 =
+      "pirouette-appearance 2\nlearned 1\n"
+      "blob l_thigh 0.5 0.02 -0.01 0.11 0.07 0.07 0.2 0.5 0.1 0.1 0.01 0.01 0.01 0 0 0 0\n";
+  EXPECT_DOUBLE_EQ(AppearanceModel::parse(version2, "a.txt", body()).blobs()[0].across.x(), 0.02);
+  EXPECT_EQ(message("pirouette-appearance 2\nblob l_thigh 0.5 0.11 0.07 0.07 0.2 0.5 0.1 0.1 0.01 0.01 0.01 0 0 0 0\n"),
+            "a.txt:2: 'blob' takes 18 fields, found 16");
   std::mt19937_64 rng(7);
   const std::vector<std::string> tokens = {"blob ", "learned ", "nan ", "-1 ", "1e999 ", "\n", "l_thigh "};
   for (int i = 0; i < 2000; ++i) {
     try {
-      AppearanceModel::parse(testing::mutate(good, tokens, rng), "mutant.txt", body());
+      AppearanceModel::parse(testing::mutate(i % 2 ? good : version2, tokens, rng), "mutant.txt", body());
     } catch (const Error&) {
     }
   }

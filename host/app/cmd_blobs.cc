@@ -1,0 +1,296 @@
+// `pirouette blobs SEQ -o OUT/`: the observation half of the tracker on its own, at poses that
+// are given — the sequence's ground truth, or a track — rather than estimated. It learns the
+// appearance model from the first frames (fits at the known poses, split/merge), then fits the
+// observed blobs G to every frame's hull from the previous frame's pose (what a tracker that was
+// right one frame ago would start from), applies the failure test, and writes:
+//   OUT/appearance.txt   the learned appearance model
+//   OUT/blobs.jsonl      per frame: hull size, the fit's log-likelihood and gain, lost or not,
+//                        every observed blob, and with ground truth each blob's distance to
+//                        where the true pose puts its model blob
+//   OUT/overlay.png      the observed blobs (2σ ellipses in their colours) over every camera
+// and ends with one line:
+//   blobs frames=… blobs=… split_merged=… lost_frames=… frames_within_3cm=… blobs_within_3cm=…
+//   ms_per_fit=… backend=…
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <memory>
+
+#include <Eigen/Eigenvalues>
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "app/commands.h"
+#include "app/frame_range.h"
+#include "app/track_session.h"
+#include "body/kinematics.h"
+#include "core/error.h"
+#include "core/progress.h"
+#include "core/timer.h"
+#include "io/render_sequence.h"
+#include "io/track_output.h"
+#include "pipelines/carve/observe.h"
+#include "tracking/blob_observer.h"
+
+namespace pirouette::app {
+namespace {
+namespace fs = std::filesystem;
+using Json = nlohmann::ordered_json;
+
+constexpr double kNearM = 0.03;  // the "within 3 cm"
+
+struct BlobsCli {
+  std::string sequence, output, frames, poses = "truth", appearance, foreground = "auto";
+  double voxel = 0.02;
+  int learn_frames = 8;
+  int em_iterations = tracking::ObserverOptions().em_iterations;
+  int overlay_frame = -1;  // -1: the first fitted frame
+  bool force = false;
+};
+
+using PoseTable = std::map<int, Eigen::VectorXd>;
+
+PoseTable truthPoses(const io::Sequence& sequence, const body::BodyModel& subject) {
+  const fs::path path = sequence.folder() / "groundtruth" / "poses.csv";
+  return fs::exists(path) ? io::readPoses(path, subject) : PoseTable{};
+}
+
+PoseTable givenPoses(const BlobsCli& cli, const io::Sequence& sequence, const body::BodyModel& subject) {
+  if (cli.poses == "truth") {
+    PoseTable poses = truthPoses(sequence, subject);
+    if (poses.empty())
+      throw Error(fmt::format("{}: no groundtruth/poses.csv; give the poses with --poses TRACK_DIR (a `pirouette track` output)",
+                              cli.sequence));
+    return poses;
+  }
+  PoseTable poses;
+  for (const io::TrackFrame& frame : io::readTrack(fs::path(cli.poses) / "track.jsonl")) poses[frame.frame] = frame.pose;
+  return poses;
+}
+
+const Eigen::VectorXd& poseAt(const PoseTable& poses, int frame, const std::string& source) {
+  const auto it = poses.find(frame);
+  if (it == poses.end()) throw Error(fmt::format("{}: no pose for frame {}", source, frame));
+  return it->second;
+}
+
+// The 2σ ellipse of a 3-D Gaussian seen by a camera: the projection linearised at the mean.
+std::optional<cv::RotatedRect> projectedEllipse(const vision::Camera& camera, const Gaussian3& shape) {
+  const auto centre = camera.project(shape.mean);
+  if (!centre) return std::nullopt;
+  constexpr double kStep = 1e-3;  // m: central differences of the projection
+  Eigen::Matrix<double, 2, 3> jacobian;
+  for (int axis = 0; axis < 3; ++axis) {
+    const Eigen::Vector3d step = Eigen::Vector3d::Unit(axis) * kStep;
+    const auto plus = camera.project(shape.mean + step), minus = camera.project(shape.mean - step);
+    if (!plus || !minus) return std::nullopt;
+    jacobian.col(axis) = (*plus - *minus) / (2 * kStep);
+  }
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> solver(jacobian * shape.cov * jacobian.transpose());
+  const Eigen::Vector2d axes = 2 * 2 * solver.eigenvalues().cwiseMax(0).cwiseSqrt();  // full lengths of 2σ
+  const Eigen::Vector2d major = solver.eigenvectors().col(1);
+  return cv::RotatedRect(cv::Point2f(centre->x(), centre->y()), cv::Size2f(axes[1], axes[0]),
+                         static_cast<float>(std::atan2(major.y(), major.x()) * 180 / M_PI));
+}
+
+// The cameras side by side, each observed blob a translucent ellipse in its own colour.
+cv::Mat overlayPicture(const io::Sequence& sequence, int frame, const std::vector<ColourBlob>& blobs) {
+  constexpr int kTileHeight = 360;
+  std::vector<cv::Mat> tiles;
+  for (std::size_t c = 0; c < sequence.cameras().size(); ++c) {
+    const vision::Camera& camera = sequence.cameras()[c];
+    cv::Mat image = sequence.image(static_cast<int>(c), frame);
+    cv::Mat painted = image.clone();
+    for (const ColourBlob& blob : blobs) {
+      const auto ellipse = projectedEllipse(camera, blob.shape);
+      if (!ellipse) continue;
+      const Eigen::Vector3d rgb = blob.colour_mean.cwiseMax(0).cwiseMin(1) * 255;
+      cv::ellipse(painted, *ellipse, cv::Scalar(rgb.z(), rgb.y(), rgb.x()), cv::FILLED, cv::LINE_AA);
+      cv::ellipse(image, *ellipse, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
+    }
+    cv::addWeighted(image, 0.4, painted, 0.6, 0.0, image);
+    const double scale = double(kTileHeight) / camera.height;
+    cv::resize(image, image, {}, scale, scale, cv::INTER_AREA);
+    cv::putText(image, camera.name, {6, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.6, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
+    tiles.push_back(image);
+  }
+  cv::Mat sheet;
+  cv::hconcat(tiles, sheet);
+  return sheet;
+}
+
+Json blobJson(const ColourBlob& blob, const std::string& segment) {
+  const Eigen::Matrix3d& c = blob.shape.cov;
+  const Eigen::Vector3d& m = blob.shape.mean;
+  const Eigen::Vector3d& colour = blob.colour_mean;
+  return {{"segment", segment},
+          {"weight", blob.weight},
+          {"voxels", blob.count},
+          {"mean", {m.x(), m.y(), m.z()}},
+          {"cov", {c(0, 0), c(0, 1), c(0, 2), c(1, 1), c(1, 2), c(2, 2)}},
+          {"colour", {colour.x(), colour.y(), colour.z()}}};
+}
+
+struct Totals {
+  int frames = 0, lost = 0, scored = 0, frames_near = 0;
+  long long blobs_scored = 0, blobs_near = 0;
+  double fit_ms = 0;
+  int fits = 0;
+};
+
+class BlobsRun {
+ public:
+  BlobsRun(const GlobalOptions& global, const BlobsCli& cli)
+      : cli_(cli),
+        sequence_(io::Sequence::open(cli.sequence)),
+        observation_(carve::observe(sequence_, cli.voxel, carve::parseForegroundSource(cli.foreground))),
+        backend_(openBackend(global)),
+        carver_(carve::createVoxelCarver(backend_)),
+        fitter_(blob_em::createBlobFitter(backend_)),
+        subject_(subjectOf(sequence_)),
+        poses_(givenPoses(cli, sequence_, subject_)),
+        truth_(truthPoses(sequence_, subject_)),
+        observer_(subject_,
+                  cli.appearance.empty() ? vision::AppearanceModel::fromLayout(subject_)
+                                         : vision::AppearanceModel::load(cli.appearance, subject_),
+                  *fitter_, observerOptions(cli)) {}
+
+  void run() {
+    const auto [first, end] = frameRange(cli_.frames, sequence_.frameCount());
+    const fs::path out(cli_.output);
+    fs::create_directories(out);
+    const int changes = cli_.appearance.empty() ? learn(first, std::min(end, first + cli_.learn_frames)) : 0;
+    observer_.appearance().save(out / "appearance.txt", subject_);
+    std::ofstream jsonl(out / "blobs.jsonl", std::ios::trunc);
+    if (!jsonl) throw Error(fmt::format("{}: cannot write", (out / "blobs.jsonl").string()));
+    const int overlay_frame = cli_.overlay_frame >= 0 ? cli_.overlay_frame : first;
+    Progress progress("blobs", end - first);
+    for (int frame = first; frame < end; ++frame) {
+      const Json line = fitFrame(frame, frame == overlay_frame ? out / "overlay.png" : fs::path());
+      jsonl << line.dump() << '\n' << std::flush;
+      progress.update(frame - first + 1);
+    }
+    if (!jsonl) throw Error(fmt::format("{}: cannot write", (out / "blobs.jsonl").string()));
+    const auto share = [](long long part, long long whole) { return whole > 0 ? fmt::format("{:.3f}", double(part) / whole) : "n/a"; };
+    fmt::print("blobs frames={} blobs={} split_merged={} lost_frames={} frames_within_3cm={} blobs_within_3cm={} "
+               "ms_per_fit={:.1f} backend={}\n",
+               totals_.frames, observer_.appearance().size(), changes, totals_.lost, share(totals_.frames_near, totals_.scored),
+               share(totals_.blobs_near, totals_.blobs_scored), totals_.fits > 0 ? totals_.fit_ms / totals_.fits : 0.0,
+               carver_->name());
+  }
+
+ private:
+  static tracking::ObserverOptions observerOptions(const BlobsCli& cli) {
+    tracking::ObserverOptions options;
+    options.voxel = cli.voxel;
+    options.em_iterations = cli.em_iterations;
+    return options;
+  }
+
+  tracking::Voxels carve(int frame) {
+    const carve::CarveResult hull = carve::carveFrame(*carver_, sequence_, observation_, frame);
+    return voxelsOf(observation_.grid, hull);
+  }
+
+  int learn(int first, int end) {
+    std::vector<tracking::Voxels> frames;
+    std::vector<Eigen::VectorXd> poses;
+    for (int frame = first; frame < end; ++frame) {
+      frames.push_back(carve(frame));
+      poses.push_back(poseAt(poses_, frame, cli_.poses));
+    }
+    return observer_.learnAppearance(frames, poses);
+  }
+
+  Json fitFrame(int frame, const fs::path& overlay) {
+    const tracking::Voxels voxels = carve(frame);
+    Json line = {{"frame", frame}, {"voxels", voxels.size()}};
+    ++totals_.frames;
+    const tracking::Presence presence = observer_.load(voxels);
+    if (presence != tracking::Presence::kBody) {
+      ++totals_.lost;
+      line["lost"] = true;
+      line["reason"] = tracking::toString(presence);
+      return line;
+    }
+    const Eigen::VectorXd& start = poseAt(poses_, poses_.count(frame - 1) ? frame - 1 : frame, cli_.poses);
+    const Stopwatch watch;
+    const tracking::BlobFit fit = observer_.fit({start});
+    totals_.fit_ms += watch.seconds() * 1e3;
+    ++totals_.fits;
+    const bool lost = observer_.lost(fit);
+    totals_.lost += lost;
+    line["lost"] = lost;
+    if (lost) line["reason"] = "fit gain below threshold";
+    line["log_likelihood"] = fit.log_likelihood;
+    line["gain"] = fit.gain;
+    Json blobs = Json::array();
+    const auto& model = observer_.appearance().blobs();
+    for (std::size_t b = 0; b < fit.blobs.size(); ++b) blobs.push_back(blobJson(fit.blobs[b], subject_.segments()[model[b].segment].name));
+    if (const auto truth = truth_.find(frame); truth != truth_.end()) line["error_m"] = score(fit, truth->second, blobs);
+    line["blobs"] = std::move(blobs);
+    if (!overlay.empty() && !cv::imwrite(overlay.string(), overlayPicture(sequence_, frame, fit.blobs)))
+      throw Error(fmt::format("{}: cannot write", overlay.string()));
+    return line;
+  }
+
+  // Each observed blob's distance to its model blob placed at the true pose; the frame's largest.
+  double score(const tracking::BlobFit& fit, const Eigen::VectorXd& truth, Json& blobs) {
+    const std::vector<ColourBlob> expected = observer_.appearance().place(body::forwardKinematics(subject_, truth));
+    double worst = 0;
+    for (std::size_t b = 0; b < fit.blobs.size(); ++b) {
+      const double error = (fit.blobs[b].shape.mean - expected[b].shape.mean).norm();
+      blobs[b]["error_m"] = error;
+      worst = std::max(worst, error);
+      totals_.blobs_near += error <= kNearM;
+      ++totals_.blobs_scored;
+    }
+    ++totals_.scored;
+    totals_.frames_near += worst <= kNearM;
+    return worst;
+  }
+
+  BlobsCli cli_;
+  io::Sequence sequence_;
+  carve::Observation observation_;
+  gpu::Backend backend_;
+  std::unique_ptr<carve::VoxelCarver> carver_;
+  std::unique_ptr<blob_em::BlobFitter> fitter_;
+  body::BodyModel subject_;
+  PoseTable poses_, truth_;
+  tracking::BlobObserver observer_;
+  Totals totals_;
+};
+
+}  // namespace
+
+void addBlobsCommand(CLI::App& app, const GlobalOptions& global) {
+  auto cli = std::make_shared<BlobsCli>();
+  CLI::App* blobs = app.add_subcommand("blobs", "Learn the appearance and fit the observed blobs at given poses");
+  blobs->add_option("sequence", cli->sequence, "Sequence folder (pirouette/EasyMocap, PARSEC or Pose2Sim)")->required();
+  blobs->add_option("-o,--output", cli->output, "Output folder (appearance.txt, blobs.jsonl, overlay.png)")->required();
+  blobs->add_option("--frames", cli->frames, "A:B fits frames A..B-1; A: to the end");
+  blobs->add_option("--poses", cli->poses, "truth (the sequence's groundtruth/poses.csv) or a `pirouette track` output folder")
+      ->capture_default_str();
+  blobs->add_option("--appearance", cli->appearance, "Use this appearance model instead of learning one");
+  blobs->add_option("--learn-frames", cli->learn_frames, "Frames the appearance is learned from")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  blobs->add_option("--em-iterations", cli->em_iterations, "Blob EM iterations per frame")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  blobs->add_option("--overlay-frame", cli->overlay_frame, "Frame of overlay.png (default: the first)");
+  blobs->add_option("--voxel", cli->voxel, "Visual hull voxel size (m)")->check(CLI::Range(0.002, 0.5))->capture_default_str();
+  blobs->add_option("--foreground", cli->foreground, "auto | silhouettes | background")->capture_default_str();
+  blobs->add_flag("--force", cli->force, "Write into a non-empty output folder");
+  blobs->callback([cli, &global] {
+    io::checkOutputFolder(cli->output, cli->force);
+    BlobsRun(global, *cli).run();
+  });
+}
+
+}  // namespace pirouette::app
