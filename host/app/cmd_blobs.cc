@@ -97,7 +97,8 @@ std::optional<cv::RotatedRect> projectedEllipse(const vision::Camera& camera, co
                          static_cast<float>(std::atan2(major.y(), major.x()) * 180 / M_PI));
 }
 
-// The cameras side by side, each observed blob a translucent ellipse in its own colour.
+// The cameras side by side, each cropped to the subject, each observed blob a translucent
+// ellipse in its own colour.
 cv::Mat overlayPicture(const io::Sequence& sequence, int frame, const std::vector<ColourBlob>& blobs) {
   constexpr int kTileHeight = 360;
   std::vector<cv::Mat> tiles;
@@ -105,18 +106,26 @@ cv::Mat overlayPicture(const io::Sequence& sequence, int frame, const std::vecto
     const vision::Camera& camera = sequence.cameras()[c];
     cv::Mat image = sequence.image(static_cast<int>(c), frame);
     cv::Mat painted = image.clone();
+    cv::Rect subject;
     for (const ColourBlob& blob : blobs) {
       const auto ellipse = projectedEllipse(camera, blob.shape);
       if (!ellipse) continue;
       const Eigen::Vector3d rgb = blob.colour_mean.cwiseMax(0).cwiseMin(1) * 255;
       cv::ellipse(painted, *ellipse, cv::Scalar(rgb.z(), rgb.y(), rgb.x()), cv::FILLED, cv::LINE_AA);
       cv::ellipse(image, *ellipse, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
+      subject |= ellipse->boundingRect();
     }
     cv::addWeighted(image, 0.4, painted, 0.6, 0.0, image);
-    const double scale = double(kTileHeight) / camera.height;
-    cv::resize(image, image, {}, scale, scale, cv::INTER_AREA);
-    cv::putText(image, camera.name, {6, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.6, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
-    tiles.push_back(image);
+    // The subject with a margin of half its height, as a 3:4 tile, inside the image.
+    const int height = std::min(image.rows, std::max(subject.height * 3 / 2, 64));
+    const int width = std::min(image.cols, height * 3 / 4);
+    const cv::Point centre = subject.area() > 0 ? (subject.tl() + subject.br()) / 2 : cv::Point(image.cols / 2, image.rows / 2);
+    const cv::Rect crop(std::clamp(centre.x - width / 2, 0, image.cols - width), std::clamp(centre.y - height / 2, 0, image.rows - height),
+                        width, height);
+    cv::Mat tile;
+    cv::resize(image(crop), tile, cv::Size(kTileHeight * 3 / 4, kTileHeight), 0, 0, cv::INTER_LINEAR);
+    cv::putText(tile, camera.name, {6, 20}, cv::FONT_HERSHEY_SIMPLEX, 0.6, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
+    tiles.push_back(tile);
   }
   cv::Mat sheet;
   cv::hconcat(tiles, sheet);

@@ -21,6 +21,7 @@ struct TrackCli {
   std::string filter = "vlmm";
   int particles = 0;  // 0: the filter's default
   double voxel = 0.02;
+  int em_iterations = tracking::ObserverOptions().em_iterations;
   bool force = false;
 };
 
@@ -34,6 +35,7 @@ void runTrack(const GlobalOptions& global, const TrackCli& cli) {
   options.tracker.filter = tracking::parseFilterKind(cli.filter);
   options.tracker.particles = cli.particles > 0 ? cli.particles : defaultParticles(options.tracker.filter);
   options.tracker.observation.voxel = cli.voxel;
+  options.tracker.observation.em_iterations = cli.em_iterations;
   options.tracker.seed = global.seed;
   TrackSession session(global, options);
   const TrackSummary summary = trackInto(session, cli.frames, cli.output, cli.force);
@@ -54,6 +56,9 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
   track->add_option("--particles", cli->particles, "Particles (default: vlmm 1000, condensation 5000, apf 1000 x 5 layers)");
   track->add_option("--frames", cli->frames, "A:B tracks frames A..B-1; A: to the end");
   track->add_option("--voxel", cli->voxel, "Visual hull voxel size (m)")->capture_default_str();
+  track->add_option("--em-iterations", cli->em_iterations, "Blob EM iterations per frame")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
   track->add_option("--foreground", cli->foreground, "auto | silhouettes | background")->capture_default_str();
   track->add_option("--appearance", cli->appearance, "Start from this appearance model instead of learning one");
   track->add_flag("--force", cli->force, "Replace the track files in a non-empty output folder");

@@ -37,7 +37,7 @@ std::string toString(Presence presence) {
 BlobObserver::BlobObserver(const body::BodyModel& subject, vision::AppearanceModel appearance, blob_em::BlobFitter& fitter,
                            ObserverOptions options)
     : subject_(subject), appearance_(std::move(appearance)), fitter_(fitter), options_(options) {
-  if (options_.em_iterations < 1) throw Error("blob EM needs at least one iteration");
+  if (options_.em_iterations < 1 || options_.learn_iterations < 1) throw Error("blob EM needs at least one iteration");
 }
 
 double BlobObserver::singleGaussianLogLikelihood(const Voxels& voxels) const {
@@ -141,13 +141,7 @@ int BlobObserver::learnAppearance(const std::vector<Voxels>& frames, const std::
     for (std::size_t f = 0; f < frames.size(); ++f) {
       if (load(frames[f]) != Presence::kBody) continue;
       segment_frames.push_back(body::forwardKinematics(subject_, poses[f]));
-      // One E-step from where the known pose puts the blobs, one M-step: the fit measures what
-      // lies there. More iterations let blobs slide onto their neighbours' voxels of another
-      // colour (an upper arm's blob onto the chest's blue, keeping only the sleeve's edge), and
-      // the colour change along the bone that the split looks for is gone: measured on the
-      // studio's test phrase at the true poses, the upper arms' squared colour–position
-      // correlation is 0.61–0.63 after one iteration, 0.09–0.26 after five.
-      fit_options_.iterations = 1;
+      fit_options_.iterations = static_cast<std::uint32_t>(options_.learn_iterations);
       fits.push_back(fit({poses[f]}).blobs);
     }
     if (fits.empty()) throw Error("appearance learning: no frame holds a body");

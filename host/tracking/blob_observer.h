@@ -37,6 +37,14 @@ struct Voxels {
 
 struct ObserverOptions {
   int em_iterations = 5;
+  // Blob EM iterations per frame when learning the appearance. At a known pose (the ground
+  // truth) one E-step from where the pose puts the blobs and one M-step measure what lies there;
+  // more let blobs slide onto their neighbours' voxels of another colour (an upper arm's blob
+  // onto the chest's blue, keeping only the sleeve's edge), and the colour change along the bone
+  // that the split looks for is gone: on the studio's test phrase at the true poses, the upper
+  // arms' squared colour–position correlation is 0.61–0.63 after one iteration, 0.09–0.26
+  // after five. At an estimated pose EM must be free to move the blobs onto the body.
+  int learn_iterations = 1;
   double outlier_weight = 0.05;  // the visual hull's ghost volume, for blob EM
   double lost_gain = 0.25;       // nats per voxel over one Gaussian; below: lost
   int min_voxels = 100;          // fewer: nothing to track (lost)

@@ -21,6 +21,13 @@ Rng particleRng(std::uint64_t frame_seed, std::size_t particle) {
   return Rng(frame_seed ^ (0x9E3779B97F4A7C15ull * (particle + 1)));
 }
 
+// The tracker learns its appearance at its own estimates, which may be off: EM must be free to
+// move the blobs onto the body, so learning iterates as much as tracking does.
+ObserverOptions observerOptions(ObserverOptions options) {
+  options.learn_iterations = options.em_iterations;
+  return options;
+}
+
 double wrapAngle(double a) { return std::remainder(a, 2 * M_PI); }
 
 // Where the hypothesis' blobs are centred, weighted by the model weights.
@@ -53,7 +60,7 @@ Tracker::Tracker(body::BodyModel subject, const motion::MotionModel& model, visi
                  blob_em::BlobFitter& fitter, particle_kl::ParticleKl& evaluator, TrackerOptions options)
     : subject_(std::move(subject)),
       model_(model),
-      observer_(subject_, std::move(appearance), fitter, options.observation),
+      observer_(subject_, std::move(appearance), fitter, observerOptions(options.observation)),
       evaluator_(evaluator),
       options_(options),
       propagator_(model, subject_, options.propagation),
