@@ -11,6 +11,7 @@
 #include "core/error.h"
 #include "core/random.h"
 #include "core/text_lines.h"
+#include "vision/background.h"
 
 namespace pirouette::io {
 namespace {
@@ -194,6 +195,31 @@ float capsuleDistance(const PlacedCapsule& capsule, const Eigen::Vector3f& point
   return (std::sqrt(x2 * a2 * il2) + y * rr) * il2 - r1;
 }
 
+bool camouflages(const Eigen::Vector3f& material, const Eigen::Vector3f& surface, ShadeRange surface_shades,
+                 const Lighting& light, float noise_sigma) {
+  const vision::BackgroundOptions test;  // the foreground test's defaults
+  const float darkest = static_cast<float>(test.darkest_shadow);
+  // The test's noise-scaled threshold plus one σ: a pixel whose residual is that large is called
+  // foreground ~84 % of the time (the noise along the residual is one σ), which the carve's
+  // majority-of-the-footprint rule needs; at the bare threshold only half would be.
+  const float sigma = std::max(noise_sigma, static_cast<float>(test.min_sigma));
+  const float tolerance = (vision::chiQuantile(test.detection_rate) + 1.0f) * sigma;
+  const float m = material.norm(), c = surface.norm();
+  if (m < 1e-6f || c < 1e-6f) return false;
+  auto residual = [&](float shade, float cos) {  // grey levels, the seen material off a line
+    return 255.0f * shade * m * std::sqrt(std::max(0.0f, 1.0f - cos * cos));
+  };
+  const float dimmest = light.ambient, brightest = light.ambient + light.key;
+  if (residual(dimmest, material.sum() / (m * std::sqrt(3.0f))) < tolerance) return false;  // told apart by darkness only
+  const float cos = material.dot(surface) / (m * c);
+  if (cos <= 0.0f) return false;  // α < 0: never background
+  // α = s_m·|m|·cos / (s_c·|c|); the residual grows with the material's shade s_m, so the worst
+  // case is the dimmest s_m for which some surface shade s_c puts α inside [darkest, 1/darkest].
+  const float shade = std::max(dimmest, darkest * surface_shades.lo * c / (m * cos));
+  if (shade > brightest || shade * m * cos > surface_shades.hi * c / darkest) return false;
+  return residual(shade, cos) < tolerance;
+}
+
 namespace {
 
 // The subject's size relative to the default model: trunk and leg bone lengths.
@@ -256,19 +282,18 @@ void Studio::buildRoom() {
   room_hi_ = hi + Eigen::Vector2f::Constant(1.5f);
   room_height_ = std::max(3.2f, top + 0.8f);
   Rng rng(hashOf(options_.seed, 0x500d));
-  // Clutter is drawn at random, but never in the subject's own colours: camouflage would be
-  // a test condition of its own, not an accident of the seed.
+  // Clutter is drawn at random, but never in colours the foreground test could take the subject
+  // for (camouflage would be a test condition of its own, not an accident of the seed). Room
+  // surfaces are lit from the darkest shelf band in ambient light (0.4 × ambient, mottled down
+  // 15 %) to a top face in full light (ambient + key, mottled up 15 %).
+  const ShadeRange room_shades{0.4f * 0.85f * light_.ambient, 1.15f * (light_.ambient + light_.key)};
   auto colour = [&](float lo_value, float hi_value) {
     Eigen::Vector3f drawn;
     for (int attempt = 0; attempt < 100; ++attempt) {
       drawn = Eigen::Vector3f(static_cast<float>(rng.uniform(lo_value, hi_value)), static_cast<float>(rng.uniform(lo_value, hi_value)),
                               static_cast<float>(rng.uniform(lo_value, hi_value)));
-      // Alike: near the line through a material's colour at any scale that shading (0.38–1.1
-      // of the albedo on either side) and the foreground test's brightness range (0.3–3.3)
-      // together can bridge, i.e. what the shadow-tolerant test cannot tell apart.
       const bool like_the_subject = std::any_of(surface_.materials.begin(), surface_.materials.end(), [&](const Material& m) {
-        const float scale = drawn.dot(m.albedo) / std::max(m.albedo.squaredNorm(), 1e-6f);
-        return scale > 0.1f && scale < 10.0f && (drawn - scale * m.albedo).norm() < 0.12f;
+        return camouflages(m.albedo, drawn, room_shades, light_, options_.noise_sigma);
       });
       if (!like_the_subject) break;
     }
@@ -313,6 +338,9 @@ void Studio::buildRoom() {
       posters_.push_back(box);
     }
   }
+  // The skirting board is drawn like the clutter: it can stand behind the head in a camera that
+  // looks down across the room.
+  skirting_colour_ = colour(0.1f, 0.45f);
 }
 
 Eigen::Vector3f Studio::roomColour(const Eigen::Vector3f& origin, const Eigen::Vector3f& ray, float& depth,
@@ -371,7 +399,7 @@ Eigen::Vector3f Studio::roomColour(const Eigen::Vector3f& origin, const Eigen::V
     } else {
       const int wall = exit_axis * 2 + (ray[exit_axis] > 0 ? 1 : 0);
       const float along = p[1 - exit_axis];
-      albedo = p.z() < 0.12f ? Eigen::Vector3f(0.25f, 0.2f, 0.18f) : wall_colours_[wall];
+      albedo = p.z() < 0.12f ? skirting_colour_ : wall_colours_[wall];
       albedo *= 0.85f + 0.3f * valueNoise(2 * along, 2 * p.z(), options_.seed ^ static_cast<std::uint64_t>(wall));
     }
   }

@@ -71,6 +71,22 @@ struct Lighting {
   float shade(const Eigen::Vector3f& normal) const { return ambient + key * std::max(0.0f, normal.dot(to_key)); }
 };
 
+// The factors (shading × texture) by which a room surface's albedo becomes its lit colour.
+struct ShadeRange {
+  float lo = 0.0f, hi = 1.0f;
+};
+
+// Whether the shadow-tolerant foreground test (vision/background.h, default options) can take
+// a subject material of albedo `material`, lit anywhere from the ambient light alone to ambient
+// + key, for a shadow or highlight of a room surface of albedo `surface` lit by a factor in
+// `surface_shades`, under sensor noise `noise_sigma` (grey levels). The test measures how far the
+// seen colour I lies off the line through the background's E, in noise σ: so a dark material is
+// confused with surfaces much further from its hue than a bright one. A material whose darkest
+// shade lies that close to grey is left out (false): the test tells it from any neutral surface
+// by darkness alone, and no choice of room colour can change that (the studio's black shoes).
+bool camouflages(const Eigen::Vector3f& material, const Eigen::Vector3f& surface, ShadeRange surface_shades,
+                 const Lighting& light, float noise_sigma);
+
 struct StudioOptions {
   std::uint64_t seed = 1;
   float noise_sigma = 2.0f;   // sensor noise, grey levels (0..255 scale) per channel
@@ -127,6 +143,7 @@ class Studio {
   std::vector<Box> boxes_;
   std::vector<Box> posters_;  // flat boxes on the walls
   std::vector<Eigen::Vector3f> wall_colours_;
+  Eigen::Vector3f skirting_colour_ = Eigen::Vector3f::Constant(0.25f);
   std::vector<View> views_;
 };
 

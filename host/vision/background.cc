@@ -20,10 +20,6 @@ void checkFrames(std::span<const cv::Mat> frames) {
   }
 }
 
-// The `rate` quantile of CD under the noise model: CD²/1 ~ χ² with 2 degrees of freedom
-// (three channels, one fitted scale), whose quantile has the closed form −2 ln(1 − rate).
-float chiQuantile(double rate) { return static_cast<float>(std::sqrt(-2.0 * std::log1p(-rate))); }
-
 ForegroundThresholds thresholdsFor(float chroma, const BackgroundOptions& options) {
   ForegroundThresholds thresholds;
   thresholds.chroma = chroma;
@@ -39,6 +35,10 @@ void checkOptions(const BackgroundOptions& options) {
 }
 
 }  // namespace
+
+// CD² ~ χ² with 2 degrees of freedom (three channels, one fitted scale), whose quantile has the
+// closed form −2 ln(1 − rate).
+float chiQuantile(double rate) { return static_cast<float>(std::sqrt(-2.0 * std::log1p(-rate))); }
 
 BackgroundModel BackgroundModel::sizedFor(std::span<const cv::Mat> frames, const BackgroundOptions& options) {
   checkFrames(frames);

@@ -67,6 +67,10 @@ class BackgroundModel {
   ForegroundThresholds thresholds_;
 };
 
+// The `rate` quantile of CD under the Gaussian noise model: the least CD threshold a model
+// with that detection rate uses (also what the studio keeps its room colours away from).
+float chiQuantile(double rate);
+
 // α and CD of one colour against one pixel's statistics (see the header comment).
 void colourDistortion(const BackgroundPixel& pixel, const cv::Vec3b& bgr, float& alpha, float& chroma);
 

@@ -29,6 +29,7 @@
 #include "support/opencv_projection.h"
 #include "support/shared_data.h"
 #include "support/test_seed.h"
+#include "io/trc_keypoints.h"
 
 namespace pirouette::io {
 namespace {
@@ -575,34 +576,6 @@ TEST(SequenceData, ParsecBodytrackMatchesItsReadme) {
   }
 }
 
-// The keypoints of one frame of a TRC file (tab-separated; Y up, in the units its header
-// gives), in the lab's world frame (Z up, m) by the README's mapping X, Y, Z = Z, X, Y.
-std::map<std::string, cv::Point3d> trcKeypoints(const fs::path& path, int trc_frame) {
-  std::istringstream in(readTextFile(path));
-  std::vector<std::vector<std::string>> rows;
-  for (std::string line; std::getline(in, line);) {
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    std::vector<std::string> fields;
-    std::istringstream split(line);
-    for (std::string field; std::getline(split, field, '\t');) fields.push_back(field);
-    rows.push_back(fields);
-  }
-  EXPECT_GE(rows.size(), 6u);
-  const auto units_column = std::find(rows[1].begin(), rows[1].end(), "Units") - rows[1].begin();
-  const double to_metres = rows[2].at(units_column) == "mm" ? 1e-3 : 1.0;
-  EXPECT_TRUE(rows[2].at(units_column) == "m" || rows[2].at(units_column) == "mm") << rows[2].at(units_column);
-  std::map<std::string, cv::Point3d> keypoints;
-  for (const auto& row : rows) {
-    if (row.empty() || row[0] != std::to_string(trc_frame)) continue;
-    for (std::size_t column = 2; column + 2 < row.size(); column += 3) {
-      const std::string& name = rows[3].at(column);
-      const double x = std::stod(row[column]), y = std::stod(row[column + 1]), z = std::stod(row[column + 2]);
-      keypoints[name] = cv::Point3d(z, x, y) * to_metres;
-    }
-  }
-  return keypoints;
-}
-
 TEST(SequenceData, Pose2SimDemoMatchesItsReadme) {
   const fs::path folder = multiviewData("pose2sim_demo_balancing_1person");
   PIROUETTE_REQUIRE_SHARED_DATA(folder);
@@ -617,7 +590,7 @@ TEST(SequenceData, Pose2SimDemoMatchesItsReadme) {
   // Video frame 0 is the TRC's Frame# 1. Its keypoints were triangulated with Pose2Sim's
   // reading of the distortion (the raw Qualisys terms / 64), which is what its TOML holds and
   // what is used here.
-  const auto keypoints = trcKeypoints(folder / "reference_3d" / "S00_P00_T01_BalancingTrial_0-100.trc", 1);
+  const auto keypoints = testing::trcKeypoints(folder / "reference_3d" / "S00_P00_T01_BalancingTrial_0-100.trc", 1);
   ASSERT_EQ(keypoints.size(), 21u);
   std::vector<cv::Point3d> points;
   for (const auto& [name, point] : keypoints) points.push_back(point);

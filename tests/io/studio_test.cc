@@ -20,6 +20,7 @@
 #include "io/rig.h"
 #include "support/mutate.h"
 #include "support/test_seed.h"
+#include "vision/background.h"
 
 namespace pirouette::io {
 namespace {
@@ -131,6 +132,57 @@ TEST(Studio, EveryGroundTruthPointIsInsideTheSubjectsSurface) {
       }
       EXPECT_TRUE(inside) << name << " is outside the rendered body";
     }
+  }
+}
+
+// No room surface may hide the subject from the shadow-tolerant foreground test: every pixel of
+// each camera's learned background, against every material at every shade the key and ambient
+// give it, is either outside the test's brightness range or off its colour line by more than
+// the threshold. (A fresh-seed failure once found the hair's dark side hidden by a mauve
+// cupboard that the old, albedo-distance rule let through.) The studio keeps one σ more than
+// the threshold, which absorbs the colours' rounding to 8 bits and the learned mean's own
+// noise here (σ/√32 = 0.35 grey levels, which tilts a dark surface's colour line: the residual
+// moves by up to α times that).
+TEST(Studio, NoRoomSurfaceCanHideTheSubjectFromTheForegroundTest) {
+  PIROUETTE_FRESH_SEED(seed);
+  const body::BodyModel& model = body::BodyModel::builtin();
+  const SubjectSurface surface = SubjectSurface::builtin(model);
+  const vision::CaptureVolume volume{{-1.2, -1.2, 0.0}, {1.2, 1.2, 2.2}};
+  StudioOptions options;
+  options.seed = seed;
+  const Studio studio(model, surface, fitRig(Rig::load("paper4"), volume, 4), options);
+  const Lighting light;
+  const vision::BackgroundOptions test;
+  const float sigma = std::max(options.noise_sigma, static_cast<float>(test.min_sigma));
+  const float tolerance = (vision::chiQuantile(test.detection_rate) + 1.0f) * sigma;
+  std::vector<cv::Vec3b> seen;  // every material at 12 shades, BGR
+  for (const Material& material : surface.materials) {
+    // Left out, as the studio leaves it out: a material so close to grey at its darkest that
+    // only its darkness tells it from a neutral surface (the black shoes).
+    const Eigen::Vector3f m = material.albedo;
+    const float off_grey = 255.0f * light.ambient * (m - Eigen::Vector3f::Constant(m.mean())).norm();
+    if (off_grey < tolerance) continue;
+    for (int s = 0; s < 12; ++s) {
+      const Eigen::Vector3f rgb = 255.0f * (light.ambient + light.key * s / 11.0f) * m;
+      seen.emplace_back(cv::saturate_cast<std::uint8_t>(rgb.z()), cv::saturate_cast<std::uint8_t>(rgb.y()),
+                        cv::saturate_cast<std::uint8_t>(rgb.x()));
+    }
+  }
+  ASSERT_GE(seen.size(), 12u * 5) << "the builtin subject has five materials with colour";
+  for (int c = 0; c < 4; ++c) {
+    std::vector<cv::Mat> empty;
+    for (int b = 0; b < 32; ++b) empty.push_back(studio.renderBackground(c, -1 - b));
+    const vision::BackgroundModel background = vision::BackgroundModel::learn(empty);
+    const vision::ForegroundThresholds& thresholds = background.thresholds();
+    int hidden = 0;
+    for (vision::BackgroundPixel pixel : background.pixels()) {
+      // The sensor's own noise, not each pixel's estimate of it (which spreads
+      // by ±30 % at random, pixel by pixel: the carve's majority-of-the-footprint rule absorbs
+      // that; a surface the test cannot see the subject against would not be absorbed).
+      for (float& inv : pixel.inv_sigma) inv = 1.0f / sigma;
+      for (const cv::Vec3b& colour : seen) hidden += !vision::BackgroundModel::isForeground(pixel, colour, thresholds);
+    }
+    EXPECT_EQ(hidden, 0) << "camera " << c << ": (pixel, material shade) pairs the test calls background";
   }
 }
 

@@ -1,14 +1,17 @@
 // The carve pass: Vulkan against the CPU reference on fresh random inputs (validation layer
 // on), and the hull of rendered studio sequences against the true body.
+#include <algorithm>
 #include <random>
 #include <set>
 
 #include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "core/error.h"
 #include "gpu/backend.h"
 #include "io/rig.h"
+#include "io/trc_keypoints.h"
 #include "io/studio.h"
 #include "pipelines/carve/carve.h"
 #include "pipelines/carve/carve_cpu.h"
@@ -316,6 +319,84 @@ TEST(CarveRealData, ParsecHullMatchesItsMasks) {
       EXPECT_GE(mean, voxel < 0.015 ? 0.8 : 0.775) << "voxel " << voxel << " frame " << frame;
     }
   }
+}
+
+// The Pose2Sim demo has no empty-scene frames: the hull comes from a temporal-median background.
+// Measured against what the background model never saw: Pose2Sim's own triangulated keypoints
+// (reference_3d, a few cm from the joints). The hull must sit on that skeleton — nearly every
+// voxel within a limb's reach of a bone — and hold the parts that move in these 1.7 s (the
+// median keeps what stays put, the torso and standing leg, as background: not asserted).
+// The overlay (hull in red, skeleton in green) is saved for a look.
+struct Bone {
+  const char* from;
+  const char* to;
+};
+constexpr Bone kPose2SimBones[] = {
+    {"RHip", "RKnee"},      {"RKnee", "RAnkle"},      {"RAnkle", "RBigToe"}, {"RAnkle", "RHeel"},  {"LHip", "LKnee"},
+    {"LKnee", "LAnkle"},    {"LAnkle", "LBigToe"},    {"LAnkle", "LHeel"},   {"RHip", "LHip"},     {"Neck", "RHip"},
+    {"Neck", "LHip"},       {"Neck", "Head"},         {"Head", "Nose"},      {"Neck", "RShoulder"}, {"RShoulder", "RElbow"},
+    {"RElbow", "RWrist"},   {"Neck", "LShoulder"},    {"LShoulder", "LElbow"}, {"LElbow", "LWrist"}};
+
+double distanceToSegment(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b) {
+  const Eigen::Vector3d ab = b - a;
+  const double t = std::clamp((p - a).dot(ab) / std::max(ab.squaredNorm(), 1e-12), 0.0, 1.0);
+  return (a + t * ab - p).norm();
+}
+
+TEST(CarveRealData, Pose2SimHullFromTheMedianBackgroundLandsOnThePerson) {
+  const auto folder = testing::sharedDataDir() / "multiview" / "pose2sim_demo_balancing_1person";
+  PIROUETTE_REQUIRE_SHARED_DATA(folder);
+  const io::Sequence sequence = io::Sequence::open(folder);
+  const Observation observation = observe(sequence, 0.02);
+  ASSERT_FALSE(observation.silhouettes);
+  constexpr int kFrame = 50;
+  CarveCpu carver;
+  const CarveResult hull = carveFrame(carver, sequence, observation, kFrame);
+  ASSERT_FALSE(hull.overflow);
+  const auto keypoints = testing::trcKeypoints(folder / "reference_3d" / "S00_P00_T01_BalancingTrial_0-100.trc", kFrame + 1);
+  ASSERT_EQ(keypoints.size(), 21u);
+  auto at = [&](const char* name) {
+    const cv::Point3d& p = keypoints.at(name);
+    return Eigen::Vector3d(p.x, p.y, p.z);
+  };
+  auto toSkeleton = [&](const Eigen::Vector3d& p) {
+    double best = 1e30;
+    for (const Bone& bone : kPose2SimBones) best = std::min(best, distanceToSegment(p, at(bone.from), at(bone.to)));
+    return best;
+  };
+  // Measured at frame 50: 552 voxels, all within 0.161 m of a bone (median 0.051 m). A thigh's
+  // radius (~0.09 m), the keypoints' own error (a few cm) and half a voxel's diagonal make 0.2 m.
+  EXPECT_GT(hull.voxels.size(), 200u);
+  double farthest = 0.0;
+  for (const Voxel& voxel : hull.voxels) farthest = std::max(farthest, toSkeleton(observation.grid.centre(voxel.cell)));
+  EXPECT_LT(farthest, 0.2) << "a hull voxel off the person";
+  // What moves at frame 50 — the swinging arms and the free (right) leg — is in the hull: a
+  // voxel within 0.1 m of each of those keypoints (measured 0.008–0.076 m).
+  for (const char* name : {"RWrist", "RElbow", "LWrist", "RKnee", "RAnkle"}) {
+    double nearest = 1e30;
+    for (const Voxel& voxel : hull.voxels) nearest = std::min(nearest, (observation.grid.centre(voxel.cell) - at(name)).norm());
+    EXPECT_LT(nearest, 0.1) << name << ": the moving part is not in the hull";
+  }
+  std::printf("Pose2Sim frame %d, median background: %zu voxels, farthest from the skeleton %.3f m\n", kFrame, hull.voxels.size(), farthest);
+  // The overlay: each camera's image, the hull's silhouette tinted red, the skeleton in green.
+  std::vector<cv::Mat> tiles;
+  for (std::size_t c = 0; c < sequence.cameras().size(); ++c) {
+    const vision::Camera& camera = sequence.cameras()[c];
+    cv::Mat image = sequence.image(static_cast<int>(c), kFrame), tinted = image.clone();
+    tinted.setTo(cv::Scalar(0, 0, 255), hullSilhouette(observation.grid, hull.voxels, camera));
+    cv::addWeighted(image, 0.5, tinted, 0.5, 0.0, image);
+    for (const Bone& bone : kPose2SimBones) {
+      const auto a = camera.project(at(bone.from)), b = camera.project(at(bone.to));
+      if (a && b) cv::line(image, cv::Point(int(a->x()), int(a->y())), cv::Point(int(b->x()), int(b->y())), cv::Scalar(0, 255, 0), 4);
+    }
+    cv::resize(image, image, {}, 0.25, 0.25, cv::INTER_AREA);
+    tiles.push_back(image);
+  }
+  cv::Mat sheet;
+  cv::hconcat(tiles, sheet);
+  const std::string overlay = ::testing::TempDir() + "pirouette_pose2sim_hull_overlay.png";
+  ASSERT_TRUE(cv::imwrite(overlay, sheet)) << overlay;
+  std::printf("overlay: %s\n", overlay.c_str());
 }
 
 }  // namespace
