@@ -107,6 +107,8 @@ void runLearn(const GlobalOptions& global, const LearnCli& cli) {
                       {"covariance", cli.covariance},
                       {"max_clusters", std::to_string(cli.clusters)},
                       {"max_memory", std::to_string(cli.max_memory)},
+                      {"vlmm_backoff", fmt::format("{:g}", model.vlmm_backoff)},
+                      {"markov_backoff", fmt::format("{:g}", model.markov_backoff)},
                       {"seed", std::to_string(global.seed)}};
   motion::saveMotionModel(model, cli.output);
   // The paper's state counts (734 at memory 5, 1722 at 10 on its ballet data), for these clusters.
@@ -116,6 +118,7 @@ void runLearn(const GlobalOptions& global, const LearnCli& cli) {
   for (const int memory : {1, 5, 10}) {
     motion::VlmmOptions vlmm = options.vlmm;
     vlmm.max_memory = memory;
+    vlmm.backoff = model.vlmm_backoff;
     table += fmt::format(" memory{}={}", memory,
                          motion::Vlmm::learn(sequences, static_cast<int>(model.clusters.size()), vlmm).stateCount());
   }
@@ -127,19 +130,31 @@ void runLearn(const GlobalOptions& global, const LearnCli& cli) {
 void runEval(const LearnCli& cli) {
   const motion::MotionModel model = motion::loadMotionModel(cli.eval_model);
   const std::vector<Eigen::MatrixXd> takes = allFeatures(cli);
-  double vlmm_bits = 0.0, markov_bits = 0.0;
-  long long frames = 0;
-  fmt::print("{:<28} {:>7} {:>10} {:>10}   (bits per frame)\n", "take", "frames", "vlmm", "markov");
+  double vlmm_bits = 0.0, markov_bits = 0.0, vlmm_change_bits = 0.0, markov_change_bits = 0.0;
+  long long frames = 0, changes = 0;
+  // Per frame, the stays (the same under both automata) dominate; per change is where they differ.
+  fmt::print("{:<28} {:>7} {:>10} {:>10} {:>8} {:>10} {:>10}\n", "take", "frames", "vlmm", "markov", "changes",
+             "vlmm/chg", "markov/chg");
   for (std::size_t i = 0; i < takes.size(); ++i) {
     const std::vector<int> labels = model.labels(takes[i]);
     const double v = model.logLoss(labels), m = model.logLoss(labels, true);
-    fmt::print("{:<28} {:>7} {:>10.4f} {:>10.4f}\n", std::filesystem::path(cli.files[i]).filename().string(), labels.size(), v, m);
+    const auto [vc, count] = model.changeBits(labels);
+    const double mc = model.changeBits(labels, true).first;
+    fmt::print("{:<28} {:>7} {:>10.4f} {:>10.4f} {:>8} {:>10.4f} {:>10.4f}\n",
+               std::filesystem::path(cli.files[i]).filename().string(), labels.size(), v, m, count,
+               vc / std::max(count, 1), mc / std::max(count, 1));
     vlmm_bits += v * labels.size();
     markov_bits += m * labels.size();
+    vlmm_change_bits += vc;
+    markov_change_bits += mc;
     frames += static_cast<long long>(labels.size());
+    changes += count;
   }
-  fmt::print("heldout_logloss vlmm={:.4f} markov={:.4f} frames={}\n", vlmm_bits / std::max<long long>(frames, 1),
-             markov_bits / std::max<long long>(frames, 1), frames);
+  fmt::print("heldout_change_logloss vlmm={:.4f} markov={:.4f} changes={}   (bits per cluster change)\n",
+             vlmm_change_bits / std::max<long long>(changes, 1), markov_change_bits / std::max<long long>(changes, 1),
+             changes);
+  fmt::print("heldout_logloss vlmm={:.4f} markov={:.4f} frames={}   (bits per frame)\n",
+             vlmm_bits / std::max<long long>(frames, 1), markov_bits / std::max<long long>(frames, 1), frames);
 }
 
 }  // namespace

@@ -17,6 +17,9 @@ namespace pirouette::motion {
 namespace {
 
 constexpr double kNegInf = -std::numeric_limits<double>::infinity();
+// Above this share of the mixture density one component's removal is not done incrementally
+// (1 − share then loses at most ~2 of the 16 digits).
+constexpr double kMaxIncrementalShare = 0.99;
 
 int parameterCount(int d, CovarianceModel model) {
   return model == CovarianceModel::kFull ? d + d * (d + 1) / 2 : 2 * d;
@@ -39,11 +42,17 @@ class FigueiredoJain {
     while (alive() >= options_.min_components) {
       double previous = std::numeric_limits<double>::infinity();
       for (int sweep = 0; sweep < options_.max_sweeps; ++sweep) {
+        const int before = alive();
         sweepComponents();
         const double length = messageLength();
-        const bool converged = std::abs(previous - length) < options_.tolerance * std::abs(previous);
+        // A sweep that annihilated a component has not converged, however little the length
+        // moved: a dying component's weight can be left tiny but positive, and its term
+        // N/2·log(nα/12) → −∞ then pays for many such zombies (it once chose 11 of 6).
+        // Relative to max(|L|, n) because the length can pass through zero.
+        const bool converged = alive() == before &&
+                               std::abs(previous - length) < options_.tolerance * std::max(std::abs(previous), double(n_));
         previous = length;
-        if (converged) break;
+        if (converged || alive() == 0) break;
       }
       if (alive() == 0) break;
       const double length = messageLength();
@@ -60,19 +69,46 @@ class FigueiredoJain {
 
  private:
   void initialise(double mean_variance) {
-    const int k = static_cast<int>(std::min<Eigen::Index>(options_.max_components, n_));
-    std::vector<Eigen::Index> order(n_);
-    std::iota(order.begin(), order.end(), 0);
-    std::mt19937_64 rng(options_.seed);
-    std::shuffle(order.begin(), order.end(), rng);
-    // Figueiredo & Jain start every component at a random sample with a tenth of the data's
-    // mean variance, isotropic.
+    const int k = initialComponents();
+    // Figueiredo & Jain start every component at a sample with a tenth of the data's mean
+    // variance, isotropic. The samples are drawn k-means++ style rather than uniformly:
+    // CEM² only ever removes components, so a true component that gets no start of its own
+    // (probability (1 − 1/K)^k_max, 2.6 % for 6 of 20) ends merged into a neighbour.
+    const std::vector<Eigen::Index> seeds = spreadSamples(k);
     const Eigen::MatrixXd cov = Eigen::MatrixXd::Identity(d_, d_) * (mean_variance / 10.0 + floor_);
-    for (int m = 0; m < k; ++m) components_.push_back({1.0 / k, data_.row(order[m]).transpose(), cov});
+    for (int m = 0; m < k; ++m) components_.push_back({1.0 / k, data_.row(seeds[m]).transpose(), cov});
     log_u_.resize(n_, k);
     counts_.assign(k, static_cast<double>(n_) / k);
     for (int m = 0; m < k; ++m) log_u_.col(m) = gaussianLogDensity(data_, components_[m].mean, components_[m].cov);
     updateMixtureDensity();
+  }
+
+  // k_max, but no more components than give each ~N samples (twice the N/2 it needs to live):
+  // more would only starve one another in the first sweep, where the first ones updated die
+  // (in the order of the k-means++ draw, i.e. the most spread-out starts first).
+  int initialComponents() const {
+    const Eigen::Index affordable = std::max<Eigen::Index>(n_ / std::max(params_, 1), options_.min_components);
+    return static_cast<int>(std::min<Eigen::Index>({options_.max_components, n_, affordable}));
+  }
+
+  // k rows, the first uniform, each next with probability ∝ its squared distance to
+  // the nearest row already drawn (Arthur & Vassilvitskii 2007); deterministic for the seed.
+  std::vector<Eigen::Index> spreadSamples(int k) const {
+    std::mt19937_64 rng(options_.seed);
+    std::vector<Eigen::Index> seeds = {std::uniform_int_distribution<Eigen::Index>(0, n_ - 1)(rng)};
+    Eigen::VectorXd nearest = (data_.rowwise() - data_.row(seeds[0])).rowwise().squaredNorm();
+    while (static_cast<int>(seeds.size()) < k) {
+      Eigen::Index next;
+      if (nearest.sum() > 0) {
+        std::discrete_distribution<Eigen::Index> draw(nearest.data(), nearest.data() + n_);
+        next = draw(rng);
+      } else {  // every row duplicates a drawn one: any row not drawn yet
+        next = static_cast<Eigen::Index>(seeds.size());
+      }
+      seeds.push_back(next);
+      nearest = nearest.cwiseMin((data_.rowwise() - data_.row(next)).rowwise().squaredNorm());
+    }
+    return seeds;
   }
 
   Mixture singleGaussian() {
@@ -91,18 +127,20 @@ class FigueiredoJain {
   void updateMixtureDensity() {
     log_s_.resize(n_);
     parallelFor(n_, [&](std::size_t begin, std::size_t end) {
-      for (std::size_t i = begin; i < end; ++i) {
-        double top = kNegInf;
-        for (std::size_t m = 0; m < components_.size(); ++m) {
-          if (components_[m].weight > 0) top = std::max(top, std::log(components_[m].weight) + log_u_(i, m));
-        }
-        double sum = 0.0;
-        for (std::size_t m = 0; m < components_.size(); ++m) {
-          if (components_[m].weight > 0) sum += std::exp(std::log(components_[m].weight) + log_u_(i, m) - top);
-        }
-        log_s_[i] = top + std::log(sum);
-      }
+      for (std::size_t i = begin; i < end; ++i) log_s_[i] = logMixtureDensity(static_cast<Eigen::Index>(i));
     });
+  }
+
+  double logMixtureDensity(Eigen::Index i) const {
+    double top = kNegInf;
+    for (std::size_t m = 0; m < components_.size(); ++m) {
+      if (components_[m].weight > 0) top = std::max(top, std::log(components_[m].weight) + log_u_(i, m));
+    }
+    double sum = 0.0;
+    for (std::size_t m = 0; m < components_.size(); ++m) {
+      if (components_[m].weight > 0) sum += std::exp(std::log(components_[m].weight) + log_u_(i, m) - top);
+    }
+    return top + std::log(sum);
   }
 
   // One pass of component-wise EM (CEM²): each component in turn gets its E-step, its weight
@@ -113,28 +151,33 @@ class FigueiredoJain {
       if (components_[m].weight <= 0) continue;
       const Eigen::ArrayXd w = (std::log(components_[m].weight) + log_u_.col(m).array() - log_s_.array()).exp();
       counts_[m] = w.sum();
-      double total = 0.0;
-      for (std::size_t j = 0; j < components_.size(); ++j) {
-        if (components_[j].weight > 0) total += std::max(0.0, counts_[j] - params_ / 2.0);
-      }
-      if (counts_[m] - params_ / 2.0 <= 0.0 || total <= 0.0) {
+      if (counts_[m] - params_ / 2.0 <= 0.0) {
         annihilate(static_cast<int>(m));
         continue;
       }
+      // As in Figueiredo & Jain's own code: α_m ← (n_m − N/2)/n, then all weights renormalised.
+      // Only m's count is fresh here; recomputing every α_j from the others' counts of their
+      // last update (all n/k at the start) made one survivor zero every component with
+      // n/k < N/2 — the one-cluster collapse on short takes.
       const double old_weight = components_[m].weight;
       const Eigen::VectorXd old_log_u = log_u_.col(m);
       double others_old = 0.0;  // Σ_{j≠m} α_j before the update
       for (std::size_t j = 0; j < components_.size(); ++j) {
-        if (j != m && components_[j].weight > 0) others_old += components_[j].weight;
-        if (components_[j].weight > 0) components_[j].weight = std::max(0.0, counts_[j] - params_ / 2.0) / total;
+        if (j != m) others_old += components_[j].weight;
       }
+      const double raw = (counts_[m] - params_ / 2.0) / static_cast<double>(n_);
+      for (auto& c : components_) c.weight /= raw + others_old;
+      components_[m].weight = raw / (raw + others_old);
       maximise(static_cast<int>(m), w);
       replaceInMixtureDensity(static_cast<int>(m), old_weight, old_log_u, others_old);
     }
   }
 
   // Only component m and the common scale of the others changed: S' = (S − α_m u_m)·s + α'_m u'_m,
-  // with s = (1 − α'_m)/(Σ_{j≠m} α_j) — O(n) instead of O(n·k).
+  // with s = (1 − α'_m)/(Σ_{j≠m} α_j) — O(n) instead of O(n·k). Where m held nearly all of S,
+  // S − α_m u_m cancels catastrophically (the rest it leaves can be wrong by orders of
+  // magnitude, and then another component's posterior exceeds 1 and EM diverges to NaN): those
+  // samples are summed afresh.
   void replaceInMixtureDensity(int m, double old_weight, const Eigen::VectorXd& old_log_u, double others_old) {
     const double new_weight = components_[m].weight;
     const double log_scale = others_old > 0 ? std::log((1.0 - new_weight) / others_old) : kNegInf;
@@ -143,8 +186,12 @@ class FigueiredoJain {
       for (std::size_t i = begin; i < end; ++i) {
         const double removed = log_old + old_log_u[i] - log_s_[i];  // log of m's old share, ≤ 0
         const double share = std::exp(std::min(removed, 0.0));
-        // log(S − α_m u_m) = log S + log(1 − share); when m held (nearly) all of S the rest is ~0.
-        const double rest = share < 1.0 ? log_s_[i] + std::log1p(-share) + log_scale : kNegInf;
+        if (share > kMaxIncrementalShare) {
+          log_s_[i] = logMixtureDensity(static_cast<Eigen::Index>(i));
+          continue;
+        }
+        // log(S − α_m u_m) = log S + log(1 − share).
+        const double rest = log_s_[i] + std::log1p(-share) + log_scale;
         const double added = log_new + log_u_(i, m);
         const double top = std::max(rest, added);
         log_s_[i] = top + std::log(std::exp(rest - top) + std::exp(added - top));

@@ -18,7 +18,9 @@ struct MixtureOptions {
   int max_components = 64;
   int min_components = 1;
   CovarianceModel covariance = CovarianceModel::kFull;
-  double tolerance = 1e-5;   // relative change of the message length that ends EM at one k
+  // Relative change of the message length per sweep that ends EM at one k. 1e-5 stopped while a
+  // spurious small component was still dying (~0.2 nats a sweep on 3200 samples) and kept it.
+  double tolerance = 1e-6;
   int max_sweeps = 500;      // per number of components
   // Added to every covariance diagonal, as a fraction of the data's mean variance: keeps
   // components on near-degenerate data (duplicates, a constant dimension) invertible.

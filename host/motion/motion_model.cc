@@ -2,6 +2,8 @@
 
 #include <cmath>
 #include <fstream>
+#include <limits>
+#include <tuple>
 
 #include <Eigen/Eigenvalues>
 #include <fmt/format.h>
@@ -157,6 +159,52 @@ class Reader {
   std::size_t at_ = 0;
 };
 
+// Cross-validation folds of run-collapsed sequences: the takes themselves, or with fewer than
+// three takes, each cut into four consecutive pieces.
+std::vector<std::vector<int>> foldsOf(const std::vector<std::vector<int>>& collapsed) {
+  if (collapsed.size() >= 3) return collapsed;
+  constexpr std::size_t kPieces = 4;
+  std::vector<std::vector<int>> folds;
+  for (const auto& sequence : collapsed) {
+    for (std::size_t p = 0; p < kPieces; ++p) {
+      folds.emplace_back(sequence.begin() + static_cast<long>(sequence.size() * p / kPieces),
+                         sequence.begin() + static_cast<long>(sequence.size() * (p + 1) / kPieces));
+    }
+  }
+  return folds;
+}
+
+// The β of `grid` whose automata, each learned without one fold, give the least change bits on
+// that fold, summed over folds.
+double crossValidatedBackoff(const std::vector<std::vector<int>>& collapsed, int alphabet, VlmmOptions options,
+                             const std::vector<double>& grid) {
+  const std::vector<std::vector<int>> folds = foldsOf(collapsed);
+  double best = options.backoff, best_bits = std::numeric_limits<double>::infinity();
+  for (const double beta : grid) {
+    options.backoff = beta;
+    double bits = 0.0;
+    for (std::size_t f = 0; f < folds.size(); ++f) {
+      std::vector<std::vector<int>> rest;
+      for (std::size_t g = 0; g < folds.size(); ++g) {
+        if (g != f) rest.push_back(folds[g]);
+      }
+      bits += changeBits(Vlmm::learn(rest, alphabet, options), folds[f]);
+    }
+    if (bits < best_bits) {
+      best_bits = bits;
+      best = beta;
+    }
+  }
+  return best;
+}
+
+// Learns an automaton with β cross-validated over `grid` (or options.backoff when it is empty).
+std::pair<Vlmm, double> learnAutomaton(const std::vector<std::vector<int>>& collapsed, int alphabet, VlmmOptions options,
+                                       const std::vector<double>& grid) {
+  if (!grid.empty()) options.backoff = crossValidatedBackoff(collapsed, alphabet, options, grid);
+  return {Vlmm::learn(collapsed, alphabet, options), options.backoff};
+}
+
 }  // namespace
 
 std::vector<int> collapseRuns(const std::vector<int>& labels) {
@@ -165,6 +213,22 @@ std::vector<int> collapseRuns(const std::vector<int>& labels) {
     if (out.empty() || out.back() != l) out.push_back(l);
   }
   return out;
+}
+
+double changeBits(const Vlmm& automaton, const std::vector<int>& collapsed) {
+  if (collapsed.empty()) return 0.0;
+  double bits = 0.0;
+  int state = automaton.next(automaton.startState(), collapsed[0]);
+  for (std::size_t t = 1; t < collapsed.size(); ++t) {
+    bits -= std::log2(automaton.probability(state, collapsed[t]) / (1.0 - automaton.probability(state, collapsed[t - 1])));
+    state = automaton.next(state, collapsed[t]);
+  }
+  return bits;
+}
+
+std::pair<double, int> MotionModel::changeBits(const std::vector<int>& labels, bool use_markov) const {
+  const std::vector<int> collapsed = collapseRuns(labels);
+  return {motion::changeBits(use_markov ? markov : vlmm, collapsed), static_cast<int>(collapsed.size()) - 1};
 }
 
 std::vector<int> MotionModel::labels(const Eigen::MatrixXd& features) const {
@@ -218,12 +282,12 @@ MotionModel learnMotionModel(const body::BodyModel& body, const std::vector<Eige
     model.clusters[k].stay = frames[k] > 0 ? std::min(kMaxStay, (frames[k] - runs[k]) / frames[k]) : 0.0;
   }
   const int alphabet = static_cast<int>(model.clusters.size());
-  model.vlmm = Vlmm::learn(collapsed, alphabet, options.vlmm);
+  std::tie(model.vlmm, model.vlmm_backoff) = learnAutomaton(collapsed, alphabet, options.vlmm, options.backoff_grid);
   VlmmOptions first_order = options.vlmm;
   first_order.max_memory = 1;
   first_order.prune = false;
   first_order.min_context_probability = 0.0;
-  model.markov = Vlmm::learn(collapsed, alphabet, first_order);
+  std::tie(model.markov, model.markov_backoff) = learnAutomaton(collapsed, alphabet, first_order, options.backoff_grid);
   return model;
 }
 

@@ -33,6 +33,7 @@ struct MotionModel {
   std::vector<Cluster> clusters;
   Vlmm vlmm;
   Vlmm markov;  // first-order chain on the same labels: the baseline for held-out log-loss
+  double vlmm_backoff = 0.0, markov_backoff = 0.0;  // the β each was learned with (provenance)
   std::vector<std::pair<std::string, std::string>> provenance;
 
   int dimension() const { return 2 * static_cast<int>(dof_names.size()); }
@@ -40,6 +41,9 @@ struct MotionModel {
   std::vector<int> labels(const Eigen::MatrixXd& features) const;
   // Average −log₂ P per frame of a take's labels under the VLMM (or the Markov baseline).
   double logLoss(const std::vector<int>& labels, bool use_markov = false) const;
+  // Total −log₂ P of the take's cluster changes alone (the part where the two automata differ;
+  // the stays cost the same under both), and how many changes there are.
+  std::pair<double, int> changeBits(const std::vector<int>& labels, bool use_markov = false) const;
 };
 
 enum class CovarianceChoice { kFull, kDiagonal, kPca };
@@ -49,6 +53,11 @@ struct LearnOptions {
   CovarianceChoice covariance = CovarianceChoice::kPca;
   int pca_dims = 12;  // kPca: full covariance in this many principal components + isotropic rest
   VlmmOptions vlmm;
+  // The back-off β of the VLMM and of the Markov baseline, each chosen separately by
+  // cross-validation over the takes (per-change log-loss of held-out folds) from these values;
+  // empty: vlmm.backoff for both. A fixed β favours one memory length: long contexts are seen
+  // rarely and need more shrinkage than first-order ones (β = 8 hid the VLMM's gain on CMU).
+  std::vector<double> backoff_grid = {2, 4, 8, 16, 32, 64};
   std::uint64_t seed = 1;
   std::function<void(int clusters, double message_length)> progress;
 };
@@ -64,5 +73,9 @@ MotionModel parseMotionModel(std::string_view text, const std::string& source_na
 
 // A label sequence with consecutive repeats removed.
 std::vector<int> collapseRuns(const std::vector<int>& labels);
+
+// −log₂ of a run-collapsed sequence's changes, each given the automaton's state and that it is a
+// change: Σ_t −log₂ γ(q, c_t)/(1 − γ(q, c_{t−1})), over t ≥ 1.
+double changeBits(const Vlmm& automaton, const std::vector<int>& collapsed);
 
 }  // namespace pirouette::motion

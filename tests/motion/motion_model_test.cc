@@ -1,11 +1,13 @@
 #include "motion/motion_model.h"
 
+#include <algorithm>
 #include <filesystem>
 #include <set>
 
 #include <gtest/gtest.h>
 
 #include "body/body_model.h"
+#include "body/choreography.h"
 #include "body/skeleton_map.h"
 #include "core/embedded_assets.h"
 #include "core/error.h"
@@ -167,6 +169,33 @@ TEST(Synthesis, TraversesClustersWithinTheBoundsDeterministically) {
   EXPECT_TRUE(poses[7].tail(19).isApprox(a.features[7].head(19)));
 }
 
+TEST(MotionModel, AOneMinuteChoreographyTakeGivesSeveralUsedClusters) {
+  // 1800 frames of 38-D features with the default pca:12 clusters (N = 90: ≥ 45 frames each).
+  // This collapsed to one cluster while Figueiredo–Jain recomputed every weight from stale counts
+  // (issue 4); fixed, 10–11 clusters on five seeds. A degenerate answer — one cluster holding
+  // nearly everything, or clusters nothing is labelled with — fails too.
+  PIROUETTE_FRESH_SEED(seed);
+  body::TakeOptions take_options;
+  take_options.seed = seed;
+  take_options.training_seconds = 60.0;
+  const body::Take take = body::makeTake("training", take_options);
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const Eigen::MatrixXd features = featuresFromPoses(body, take.poses);
+  LearnOptions options;
+  options.seed = seed;
+  const MotionModel model = learnMotionModel(body, {features}, options);
+  ASSERT_GE(model.clusters.size(), 4u);
+  std::vector<int> frames(model.clusters.size(), 0);
+  const std::vector<int> labels = model.labels(features);
+  for (const int l : labels) ++frames[l];
+  const int largest = *std::max_element(frames.begin(), frames.end());
+  EXPECT_LT(largest, static_cast<int>(labels.size()) / 2) << "one cluster holds most frames";
+  const auto used = std::count_if(frames.begin(), frames.end(), [&](int f) { return f >= 0.02 * labels.size(); });
+  EXPECT_GE(used, 4) << "clusters holding ≥ 2 % of the frames";
+  EXPECT_GE(collapseRuns(labels).size(), 20u) << "the take moves between clusters";
+  EXPECT_GT(model.vlmm.stateCount(), static_cast<int>(model.clusters.size()));
+}
+
 TEST(MotionModel, LogLossChargesStaysAndChanges) {
   const MotionModel model = learnSynthetic();
   // A label sequence that never changes costs −log₂ stay per frame after the first.
@@ -174,6 +203,16 @@ TEST(MotionModel, LogLossChargesStaysAndChanges) {
   const double stay = model.clusters[0].stay;
   const double expected = (-std::log2(model.vlmm.probability(0, 0)) - 49 * std::log2(stay)) / 50;
   EXPECT_NEAR(model.logLoss(still), expected, 1e-12);
+  // A sequence with changes: per-frame bits = first + stays + leaving + the changes' own bits.
+  const std::vector<int> moving = {0, 0, 1, 1, 1, 0, 1};
+  double bits = -std::log2(model.vlmm.probability(0, 0));
+  for (std::size_t t = 1; t < moving.size(); ++t) {
+    const double s = model.clusters[moving[t - 1]].stay;
+    bits -= std::log2(moving[t] == moving[t - 1] ? s : 1.0 - s);
+  }
+  const auto [change_bits, changes] = model.changeBits(moving);
+  EXPECT_EQ(changes, 3);
+  EXPECT_NEAR(model.logLoss(moving) * moving.size(), bits + change_bits, 1e-9);
 }
 
 }  // namespace
