@@ -22,6 +22,7 @@ add_executable(pirouette_tests
   pipelines/particle_kl_test.cc
   vision/camera_test.cc
   cli/cli_test.cc
+  cli/blobs_test.cc
   cli/track_test.cc
 )
 target_include_directories(pirouette_tests PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}")

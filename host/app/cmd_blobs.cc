@@ -231,12 +231,13 @@ class BlobsRun {
     const tracking::BlobFit fit = observer_.fit({start});
     totals_.fit_ms += watch.seconds() * 1e3;
     ++totals_.fits;
-    const bool lost = observer_.lost(fit);
-    totals_.lost += lost;
-    line["lost"] = lost;
-    if (lost) line["reason"] = "fit gain below threshold";
+    const std::string reason = observer_.lostReason(fit);
+    totals_.lost += !reason.empty();
+    line["lost"] = !reason.empty();
+    if (!reason.empty()) line["reason"] = reason;
     line["log_likelihood"] = fit.log_likelihood;
     line["gain"] = fit.gain;
+    line["divergence"] = fit.divergence;
     Json blobs = Json::array();
     const auto& model = observer_.appearance().blobs();
     for (std::size_t b = 0; b < fit.blobs.size(); ++b) blobs.push_back(blobJson(fit.blobs[b], subject_.segments()[model[b].segment].name));

@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include <Eigen/LU>
+#include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
 #include "body/kinematics.h"
@@ -128,7 +129,16 @@ BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector
   const auto best = static_cast<std::uint32_t>(std::max_element(score.begin(), score.end()) - score.begin());
   if (scores) *scores = score;
   const double log_likelihood = results.hypotheses[best].log_likelihood_per_voxel;
-  return {results.hypotheses[best].blobs, log_likelihood, log_likelihood - single_, static_cast<int>(best)};
+  return {results.hypotheses[best].blobs, log_likelihood, log_likelihood - single_, divergence[best], static_cast<int>(best)};
+}
+
+std::string BlobObserver::lostReason(const BlobFit& fit) const {
+  if (fit.gain < options_.lost_gain)
+    return fmt::format("blob fit gain {:.3f} nats/voxel < {:.3f}: the mixture explains no more than one blob", fit.gain,
+                       options_.lost_gain);
+  if (fit.divergence > options_.max_divergence)
+    return fmt::format("D_KL(F‖G) {:.2f} > {:.2f}: every start was wrong", fit.divergence, options_.max_divergence);
+  return {};
 }
 
 int BlobObserver::learnAppearance(const std::vector<Voxels>& frames, const std::vector<Eigen::VectorXd>& poses) {

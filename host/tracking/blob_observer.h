@@ -47,6 +47,10 @@ struct ObserverOptions {
   int learn_iterations = 1;
   double outlier_weight = 0.05;  // the visual hull's ghost volume, for blob EM
   double lost_gain = 0.25;       // nats per voxel over one Gaussian; below: lost
+  // D_KL(F_h‖G_h) of the chosen start above which every start was wrong: EM had to pull the
+  // blobs too far. Measured on the studio's test phrase: 0.47–0.78 from the previous frame's true
+  // pose, 3.8–5.1 from that pose turned around in place (a wrong start the gain cannot see).
+  double max_divergence = 2.0;
   int min_voxels = 100;          // fewer: nothing to track (lost)
   // More hull than this is no body (a person is ~0.07 m³, ~0.15 with the ghosts of 4 cameras):
   // the lights went out or the background changed, and the frame is lost.
@@ -62,6 +66,7 @@ struct BlobFit {
   std::vector<ColourBlob> blobs;  // G, in model-blob order
   double log_likelihood = 0;      // per voxel
   double gain = 0;                // the failure test's statistic, nats per voxel
+  double divergence = 0;          // D_KL(F_h‖G_h) of the chosen start h: how far EM pulled it
   int hypothesis = 0;             // the start it came from
 };
 
@@ -76,7 +81,11 @@ class BlobObserver {
   // Blob EM from the given poses, the fit chosen as above; `scores` gets every hypothesis'
   // −D_KL(F_h‖G_h), −∞ for those that explain the voxels too poorly.
   BlobFit fit(const std::vector<Eigen::VectorXd>& poses, std::vector<double>* scores = nullptr);
-  bool lost(const BlobFit& fit) const { return fit.gain < options_.lost_gain; }
+  // The failure test: the mixture explains the hull no better than one blob, or every start
+  // was wrong.
+  bool lost(const BlobFit& fit) const { return !lostReason(fit).empty(); }
+  // Why the failure test flags the fit, for the log and blobs.jsonl; empty when it does not.
+  std::string lostReason(const BlobFit& fit) const;
 
   // Learns the appearance from frames whose poses are known, in rounds of fit → learn until the
   // split/merge settles. Returns the number of blobs split or merged in all.

@@ -228,10 +228,9 @@ FrameEstimate Tracker::step(const Voxels& voxels) {
     out.log_likelihood = fit.log_likelihood;
     out.fit_gain = fit.gain;
     out.timings.push_back({"blob_em", watch.lap() * 1e3});
-    if (observer_.lost(fit)) {
+    if (const std::string reason = observer_.lostReason(fit); !reason.empty()) {
       out.lost = true;
-      spdlog::info("frame {}: lost (blob fit gain {:.3f} nats/voxel < {:.3f}); searching every cluster", frame, fit.gain,
-                   options_.observation.lost_gain);
+      spdlog::info("frame {}: lost ({}); searching every cluster", frame, reason);
     }
   }
   if (!tracking_ || out.lost) {

@@ -52,10 +52,12 @@ class CliTrack : public ::testing::Test {
   static inline std::filesystem::path dir_;
 };
 
-// The accuracy bounds are what the tracker reaches today with some margin — measured 269 mm
-// average max-joint and 98 mm mean-joint error on lavapipe (closing note of the tracker issue)
-// — not the paper's 13 mm: they guard against regressions and against a tracker that is not
-// on the body at all (the rest pose at the origin scores > 700 mm here).
+// The accuracy bounds are what the tracker reaches today with some margin — measured 200 mm
+// average max-joint and 75 mm mean-joint error on lavapipe (closing note of the blobs issue) —
+// not the paper's 13 mm: they guard against regressions and against a tracker that is not on
+// the body at all (the rest pose at the origin scores > 700 mm here). On an ordinary sequence a
+// frame may still be lost when every blob EM start was wrong (the estimate drifted off), but the
+// search finds the body again in that same frame.
 TEST_F(CliTrack, TracksTheTestPhraseWithoutGroundTruthAndScoresIt) {
   const std::string d = dir_.string();
   const auto tracked = runCli("track " + d + "/seq --model " + d + "/model.motion -o " + d + "/out");
@@ -63,12 +65,16 @@ TEST_F(CliTrack, TracksTheTestPhraseWithoutGroundTruthAndScoresIt) {
   EXPECT_NE(tracked.out.find("track frames=60 filter=vlmm particles=1000"), std::string::npos) << tracked.out;
   for (const char* file : {"track.jsonl", "joints3d.csv", "poses.bvh", "run.json", "appearance.txt"})
     EXPECT_TRUE(std::filesystem::exists(dir_ / "out" / file)) << file;
-  EXPECT_EQ(track(dir_ / "out").size(), static_cast<std::size_t>(kFrames));
+  const auto frames = track(dir_ / "out");
+  EXPECT_EQ(frames.size(), static_cast<std::size_t>(kFrames));
+  for (const auto& frame : frames) {
+    if (frame.at("lost").get<bool>()) EXPECT_TRUE(frame.at("recovered").get<bool>()) << "frame " << frame.at("frame");
+  }
   const auto scored = runCli("eval " + d + "/out " + d + "/seq");
   ASSERT_EQ(scored.exit_code, 0) << scored.err;
-  EXPECT_LT(summaryValue(scored.out, "max_joint_mm_avg"), 400) << scored.out;
-  EXPECT_LT(summaryValue(scored.out, "mean_joint_mm_avg"), 150) << scored.out;
-  EXPECT_EQ(summaryValue(scored.out, "lost_frames"), 0) << scored.out;
+  EXPECT_LT(summaryValue(scored.out, "max_joint_mm_avg"), 320) << scored.out;
+  EXPECT_LT(summaryValue(scored.out, "mean_joint_mm_avg"), 120) << scored.out;
+  EXPECT_LE(summaryValue(scored.out, "lost_frames"), kFrames / 10) << scored.out;
   EXPECT_TRUE(std::filesystem::exists(dir_ / "out" / "error.png"));
   EXPECT_TRUE(std::filesystem::exists(dir_ / "out" / "report.json"));
 }
@@ -91,10 +97,11 @@ TEST_F(CliTrack, ABlackoutIsFlaggedLostAndRecoveredFrom) {
   ASSERT_EQ(frames.size(), static_cast<std::size_t>(kFrames));
   for (const auto& frame : frames) {
     const int f = frame.at("frame");
-    if (f < kBlackoutFirst) {
-      EXPECT_FALSE(frame.at("lost").get<bool>()) << "frame " << f;
+    if (f < kBlackoutFirst) {  // lost only when its own search found the body again (above)
+      if (frame.at("lost").get<bool>()) EXPECT_TRUE(frame.at("recovered").get<bool>()) << "frame " << f;
     } else if (f < kBlackoutEnd) {
       EXPECT_TRUE(frame.at("lost").get<bool>()) << "frame " << f;
+      EXPECT_FALSE(frame.at("recovered").get<bool>()) << "frame " << f;
     }
   }
   // The recovery search runs on the first frame with light again and takes hold there.

@@ -1,0 +1,188 @@
+// The observation half of the tracker, as `pirouette blobs` runs it at the ground-truth poses of a
+// rendered sequence: the appearance learned with split/merge, the observed blobs fitted where the
+// true pose puts the model's, and the failure test on frames where the subject has left, the
+// starts are all wrong, or nothing is wrong.
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <numeric>
+#include <sstream>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "support/run_cli.h"
+
+namespace pirouette {
+namespace {
+namespace fs = std::filesystem;
+using testing::runCli;
+
+constexpr int kFrames = 40;
+constexpr int kEventFirst = 20, kEventEnd = 25;  // the frames something goes wrong in
+
+class CliBlobs : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = fs::temp_directory_path() / ("pirouette_blobs_cli_" + std::to_string(::getpid()));
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    const std::string d = dir_.string();
+    for (const std::string& step : {"choreo test -o " + d + "/test.bvh",
+                                    "render --motion " + d + "/test.bvh -o " + d + "/seq --frames 0:" +
+                                        std::to_string(kFrames) + " --background-frames " + std::to_string(kEventEnd - kEventFirst)}) {
+      const auto result = runCli(step);
+      ASSERT_EQ(result.exit_code, 0) << step << "\n" << result.err;
+    }
+  }
+  static void TearDownTestSuite() { fs::remove_all(dir_); }
+
+  static std::vector<nlohmann::json> frames(const fs::path& out) {
+    std::vector<nlohmann::json> lines;
+    std::ifstream in(out / "blobs.jsonl");
+    for (std::string line; std::getline(in, line);) lines.push_back(nlohmann::json::parse(line));
+    return lines;
+  }
+
+  // The share of frames in [first, end) flagged lost.
+  static double lostRate(const std::vector<nlohmann::json>& lines, int first, int end) {
+    int lost = 0;
+    for (int f = first; f < end; ++f) lost += lines.at(f).at("lost").get<bool>();
+    return double(lost) / (end - first);
+  }
+
+  // Poses written as a track (what `--poses TRACK_DIR` reads), frames [kEventFirst − 1, kEventEnd)
+  // changed by `wrong`: from kEventFirst on, every start is wrong.
+  template <typename Wrong>
+  static fs::path wrongTrack(const std::string& name, Wrong wrong) {
+    const fs::path out = dir_ / name;
+    fs::create_directories(out);
+    std::ifstream in(dir_ / "seq" / "groundtruth" / "poses.csv");
+    std::ofstream track(out / "track.jsonl");
+    std::string line;
+    std::getline(in, line);  // header
+    while (std::getline(in, line)) {
+      std::stringstream fields(line);
+      std::string field;
+      std::getline(fields, field, ',');
+      const int frame = std::stoi(field);
+      std::vector<double> pose;
+      while (std::getline(fields, field, ',')) pose.push_back(std::stod(field));
+      if (frame >= kEventFirst - 1 && frame < kEventEnd) wrong(pose);
+      track << nlohmann::json{{"frame", frame}, {"pose", pose}, {"joints", {{"pelvis", {pose[0], pose[1], pose[2]}}}}}.dump()
+            << "\n";
+    }
+    return out;
+  }
+
+  static inline fs::path dir_;
+};
+
+// "Fitted observed blob means within 3 cm of where the ground-truth pose puts the model blobs on
+// ≥ 95 % of frames", read as: each frame's mean distance over its blobs. One EM iteration from
+// the previous frame's true pose — the more EM iterates, the further the blobs slide along the
+// hull's ghosts (measured on the test phrase's first 90 frames: 100 % of frames at 1 iteration,
+// 98 % at 2, 89 % at 3, 31 % at 5; the closing note of the blobs issue).
+TEST_F(CliBlobs, FitsTheBlobsWhereTheTruePosePutsTheModelsAndWritesAnOverlay) {
+  const auto result = runCli("blobs " + (dir_ / "seq").string() + " -o " + (dir_ / "out").string() + " --em-iterations 1");
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  EXPECT_NE(result.out.find("blobs frames=40"), std::string::npos) << result.out;
+  const auto lines = frames(dir_ / "out");
+  ASSERT_EQ(lines.size(), static_cast<std::size_t>(kFrames));
+  int near = 0;
+  for (const auto& line : lines) {
+    double sum = 0;
+    for (const auto& blob : line.at("blobs")) sum += blob.at("error_m").get<double>();
+    near += sum / line.at("blobs").size() <= 0.03;
+  }
+  EXPECT_GE(near, std::ceil(0.95 * kFrames)) << near << " of " << kFrames << " frames";
+  EXPECT_EQ(lostRate(lines, 0, kFrames), 0.0) << "ordinary frames flagged lost";
+  const cv::Mat overlay = cv::imread((dir_ / "out" / "overlay.png").string());
+  EXPECT_EQ(overlay.rows, 360);
+  EXPECT_EQ(overlay.cols, 4 * 270);  // four cameras, 3:4 tiles
+}
+
+// The studio's shirt has short sleeves: each upper arm is blue at the shoulder, skin at the
+// elbow, and must end with two blobs in those colours; the plain segments keep their layout's.
+TEST_F(CliBlobs, TheSleeveSplitsAndPlainSegmentsDoNot) {
+  const fs::path out = dir_ / "split";
+  const auto result = runCli("blobs " + (dir_ / "seq").string() + " -o " + out.string() + " --frames 0:8");
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  std::map<std::string, std::vector<std::vector<double>>> blobs;  // segment → (offset, r, g, b)
+  std::ifstream in(out / "appearance.txt");
+  for (std::string line; std::getline(in, line);) {
+    std::stringstream fields(line);
+    std::string entry, segment;
+    fields >> entry >> segment;
+    if (entry != "blob") continue;
+    std::vector<double> v(16);  // OFFSET ACROSS_2 ACROSS_3 SIGMA×3 WEIGHT R G B …
+    for (double& x : v) fields >> x;
+    blobs[segment].push_back({v[0], v[7], v[8], v[9]});
+  }
+  for (const char* arm : {"l_upper_arm", "r_upper_arm"}) {
+    ASSERT_EQ(blobs[arm].size(), 2u) << arm;
+    auto parts = blobs[arm];
+    std::sort(parts.begin(), parts.end());
+    EXPECT_GT(parts[0][3], parts[0][1] + 0.2) << arm << ": the shoulder half is the sleeve's blue";
+    EXPECT_GT(parts[1][1], parts[1][3]) << arm << ": the elbow half is skin (its hull colours blend a little of the sleeve)";
+  }
+  // One blob each in the body file's layout (forearms: two), and so after learning.
+  for (const char* plain : {"l_thigh", "r_thigh", "l_shin", "r_shin", "l_foot", "r_foot"}) EXPECT_EQ(blobs[plain].size(), 1u) << plain;
+  for (const char* plain : {"l_forearm", "r_forearm"}) EXPECT_EQ(blobs[plain].size(), 2u) << plain;
+}
+
+// The failure test (tracking/blob_observer.h), rates over the event frames and the others.
+TEST_F(CliBlobs, FlagsFramesWithoutTheSubjectOrWithOnlyWrongStartsAndNoOthers) {
+  // The subject leaves: the cameras see the empty room (the sequence's own background frames).
+  const fs::path empty = dir_ / "empty";
+  fs::copy(dir_ / "seq", empty, fs::copy_options::recursive);
+  for (const auto& camera : fs::directory_iterator(empty / "images")) {
+    for (int f = kEventFirst; f < kEventEnd; ++f) {
+      const fs::path background = empty / "background" / camera.path().filename() / cv::format("%06d.png", f - kEventFirst);
+      fs::copy_file(background, camera.path() / cv::format("%06d.png", f), fs::copy_options::overwrite_existing);
+    }
+  }
+  auto result = runCli("blobs " + empty.string() + " -o " + (dir_ / "empty_out").string());
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  auto lines = frames(dir_ / "empty_out");
+  EXPECT_EQ(lostRate(lines, kEventFirst, kEventEnd), 1.0);
+  EXPECT_EQ(lostRate(lines, 0, kEventFirst), 0.0);
+  EXPECT_EQ(lostRate(lines, kEventEnd, kFrames), 0.0);
+
+  // Every start 1 m away (the blobs find no voxels) or turned around in place (they find the
+  // body, but EM has to pull them far).
+  const fs::path moved = wrongTrack("moved", [](std::vector<double>& pose) { pose[0] += 1.0; });
+  const fs::path turned = wrongTrack("turned", [](std::vector<double>& pose) { pose[3] += M_PI; });
+  for (const fs::path& poses : {moved, turned}) {
+    const fs::path out = poses.string() + "_out";
+    result = runCli("blobs " + (dir_ / "seq").string() + " -o " + out.string() + " --poses " + poses.string());
+    ASSERT_EQ(result.exit_code, 0) << result.err;
+    lines = frames(out);
+    EXPECT_EQ(lostRate(lines, kEventFirst, kEventEnd), 1.0) << poses;
+    EXPECT_EQ(lostRate(lines, 0, kEventFirst), 0.0) << poses;
+    EXPECT_EQ(lostRate(lines, kEventEnd + 1, kFrames), 0.0) << poses;  // kEventEnd starts from a wrong pose
+  }
+}
+
+TEST_F(CliBlobs, BadInputsAreClearErrors) {
+  const std::string d = dir_.string();
+  auto bad = runCli("blobs " + d + "/seq -o " + d + "/bad --poses " + d + "/nowhere");
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE(bad.err.find("nowhere"), std::string::npos) << bad.err;
+  bad = runCli("blobs " + d + "/seq -o " + d + "/bad --frames 50:60");
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE(bad.err.find("--frames 50:60"), std::string::npos) << bad.err;
+  // A sequence without ground truth needs its poses from a track.
+  const fs::path bare = dir_ / "bare";
+  fs::copy(dir_ / "seq", bare, fs::copy_options::recursive);
+  fs::remove_all(bare / "groundtruth");
+  bad = runCli("blobs " + bare.string() + " -o " + d + "/bad");
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE(bad.err.find("--poses TRACK_DIR"), std::string::npos) << bad.err;
+}
+
+}  // namespace
+}  // namespace pirouette
