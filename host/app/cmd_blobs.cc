@@ -224,6 +224,7 @@ class BlobsRun {
       ++totals_.lost;
       line["lost"] = true;
       line["reason"] = tracking::toString(presence);
+      if (!voxels.dark_cameras.empty()) line["dark_cameras"] = voxels.dark_cameras;
       return line;
     }
     const Eigen::VectorXd& start = poseAt(poses_, poses_.count(frame - 1) ? frame - 1 : frame, cli_.poses);

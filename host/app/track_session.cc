@@ -25,6 +25,7 @@ tracking::Voxels voxelsOf(const carve::CarveGrid& grid, const carve::CarveResult
     voxels.positions.push_back(grid.centre(v.cell).cast<float>());
     voxels.colours.push_back(Eigen::Vector3f(v.colour & 255, (v.colour >> 8) & 255, (v.colour >> 16) & 255) / 255.0f);
   }
+  voxels.dark_cameras = hull.dark_cameras;
   return voxels;
 }
 

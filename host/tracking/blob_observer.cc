@@ -31,6 +31,7 @@ std::string toString(Presence presence) {
     case Presence::kBody: return "body";
     case Presence::kTooFewVoxels: return "too few voxels";
     case Presence::kTooMuchHull: return "too much hull";
+    case Presence::kCameraDark: return "a camera is dark";
   }
   return "?";
 }
@@ -60,6 +61,7 @@ Presence BlobObserver::load(const Voxels& voxels) {
   voxels_ = &voxels;
   voxels_written_ = false;
   const double volume = static_cast<double>(voxels.size()) * std::pow(options_.voxel, 3);
+  if (!voxels.dark_cameras.empty()) return Presence::kCameraDark;
   if (static_cast<int>(voxels.size()) < options_.min_voxels) return Presence::kTooFewVoxels;
   if (volume > options_.max_hull_volume) return Presence::kTooMuchHull;
   // The outlier density: uniform over the hull's box (grown by 10 cm) × the colour cube.

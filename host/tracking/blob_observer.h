@@ -32,6 +32,7 @@ namespace pirouette::tracking {
 struct Voxels {
   std::vector<Eigen::Vector3f> positions;  // voxel centres, m
   std::vector<Eigen::Vector3f> colours;    // RGB in [0, 1]
+  std::vector<std::string> dark_cameras;   // cameras that saw nothing: the hull is not the body's
   std::size_t size() const { return positions.size(); }
 };
 
@@ -59,7 +60,7 @@ struct ObserverOptions {
 };
 
 // Whether a frame's hull can hold a body at all.
-enum class Presence { kBody, kTooFewVoxels, kTooMuchHull };
+enum class Presence { kBody, kTooFewVoxels, kTooMuchHull, kCameraDark };
 std::string toString(Presence presence);
 
 struct BlobFit {

@@ -208,7 +208,11 @@ FrameEstimate Tracker::step(const Voxels& voxels) {
   out.voxels = static_cast<int>(voxels.size());
   const int frame = frame_++;
   if (const Presence presence = observer_.load(voxels); presence != Presence::kBody) {
-    if (tracking_) spdlog::info("frame {}: lost ({} voxels: {})", frame, voxels.size(), toString(presence));
+    if (tracking_) {
+      std::string why = fmt::format("{} voxels: {}", voxels.size(), toString(presence));
+      for (const std::string& camera : voxels.dark_cameras) why += " " + camera;
+      spdlog::info("frame {}: lost ({})", frame, why);
+    }
     out.lost = true;
     out.pose = last_pose_;
     tracking_ = false;

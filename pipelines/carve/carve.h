@@ -37,6 +37,7 @@ struct CarveGrid {
 struct CarveResult {
   std::vector<Voxel> voxels;  // sorted by cell
   bool overflow = false;      // the cell lists or the voxel buffer ran out (result incomplete)
+  std::vector<std::string> dark_cameras;  // carveFrame (observe.h): cameras that saw nothing this frame
 };
 
 class VoxelCarver {

@@ -68,6 +68,23 @@ Observation observe(const io::Sequence& sequence, double voxel, ForegroundSource
   return observation;
 }
 
+bool isDark(const cv::Mat& image, const vision::BackgroundModel& background) {
+  if (image.rows != background.height() || image.cols != background.width() || image.type() != CV_8UC3) return false;
+  constexpr int kStride = 4;
+  const float darkest = background.thresholds().darkest_shadow;
+  int dark = 0, seen = 0;
+  for (int y = 0; y < image.rows; y += kStride) {
+    const cv::Vec3b* row = image.ptr<cv::Vec3b>(y);
+    for (int x = 0; x < image.cols; x += kStride, ++seen) {
+      const vision::BackgroundPixel& pixel = background.pixels()[static_cast<std::size_t>(y) * image.cols + x];
+      const float seen_sum = float(row[x][0]) + row[x][1] + row[x][2];
+      const float expected = pixel.mean[0] + pixel.mean[1] + pixel.mean[2];
+      dark += seen_sum < darkest * expected;
+    }
+  }
+  return 2 * dark > seen;
+}
+
 CarveResult carveFrame(VoxelCarver& carver, const io::Sequence& sequence, const Observation& observation, int frame) {
   if (frame < 0 || frame >= sequence.frameCount())
     throw Error(fmt::format("frame {}: the sequence has frames 0..{}", frame, sequence.frameCount() - 1));
@@ -77,7 +94,11 @@ CarveResult carveFrame(VoxelCarver& carver, const io::Sequence& sequence, const 
     images.push_back(sequence.image(static_cast<int>(c), frame));
     if (observation.silhouettes) masks.push_back(sequence.mask(static_cast<int>(c), frame));
   }
-  return carver.carve(images, masks);
+  CarveResult result = carver.carve(images, masks);
+  for (std::size_t c = 0; c < images.size() && !observation.silhouettes; ++c) {
+    if (isDark(images[c], observation.backgrounds[c])) result.dark_cameras.push_back(sequence.cameras()[c].name);
+  }
+  return result;
 }
 
 cv::Mat hullSilhouette(const CarveGrid& grid, std::span<const Voxel> voxels, const vision::Camera& camera) {

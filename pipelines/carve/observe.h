@@ -26,8 +26,15 @@ struct Observation {
 // used: they are ground truth), else its background frames, else a temporal median.
 Observation observe(const io::Sequence& sequence, double voxel, ForegroundSource source = ForegroundSource::kAuto);
 
-// Configures `carver` for the observation and carves one frame of the sequence.
+// Configures `carver` for the observation and carves one frame of the sequence. With a background
+// model it also names the cameras that are dark this frame (isDark): their foreground is the whole
+// image, so they carve nothing and the hull is not the body's.
 CarveResult carveFrame(VoxelCarver& carver, const io::Sequence& sequence, const Observation& observation, int frame);
+
+// Whether a camera sees most of its empty scene darker than any shadow could make it (a lens
+// cap, a dead feed, the lights out): more than half of the pixels (every 4th row and column)
+// below the background model's own darkest-shadow brightness ratio.
+bool isDark(const cv::Mat& image, const vision::BackgroundModel& background);
 
 // The hull's silhouette in a camera: every voxel's projected cube filled (255).
 cv::Mat hullSilhouette(const CarveGrid& grid, std::span<const Voxel> voxels, const vision::Camera& camera);

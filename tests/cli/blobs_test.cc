@@ -135,7 +135,7 @@ TEST_F(CliBlobs, TheSleeveSplitsAndPlainSegmentsDoNot) {
 }
 
 // The failure test (tracking/blob_observer.h), rates over the event frames and the others.
-TEST_F(CliBlobs, FlagsFramesWithoutTheSubjectOrWithOnlyWrongStartsAndNoOthers) {
+TEST_F(CliBlobs, FlagsFramesWithoutTheSubjectADarkCameraOrOnlyWrongStartsAndNoOthers) {
   // The subject leaves: the cameras see the empty room (the sequence's own background frames).
   const fs::path empty = dir_ / "empty";
   fs::copy(dir_ / "seq", empty, fs::copy_options::recursive);
@@ -151,6 +151,24 @@ TEST_F(CliBlobs, FlagsFramesWithoutTheSubjectOrWithOnlyWrongStartsAndNoOthers) {
   EXPECT_EQ(lostRate(lines, kEventFirst, kEventEnd), 1.0);
   EXPECT_EQ(lostRate(lines, 0, kEventFirst), 0.0);
   EXPECT_EQ(lostRate(lines, kEventEnd, kFrames), 0.0);
+
+  // One camera goes black: it would carve nothing, and the hull is not the body's.
+  const fs::path black = dir_ / "black";
+  fs::copy(dir_ / "seq", black, fs::copy_options::recursive);
+  const fs::path camera = *fs::directory_iterator(black / "images");
+  for (int f = kEventFirst; f < kEventEnd; ++f) {
+    const fs::path path = camera / cv::format("%06d.png", f);
+    cv::Mat image = cv::imread(path.string());
+    image.setTo(cv::Scalar::all(0));
+    ASSERT_TRUE(cv::imwrite(path.string(), image));
+  }
+  result = runCli("blobs " + black.string() + " -o " + (dir_ / "black_out").string());
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  lines = frames(dir_ / "black_out");
+  EXPECT_EQ(lostRate(lines, kEventFirst, kEventEnd), 1.0);
+  EXPECT_EQ(lostRate(lines, 0, kEventFirst), 0.0);
+  EXPECT_EQ(lostRate(lines, kEventEnd, kFrames), 0.0);
+  EXPECT_EQ(lines.at(kEventFirst).at("dark_cameras").at(0).get<std::string>(), camera.filename().string());
 
   // Every start 1 m away (the blobs find no voxels) or turned around in place (they find the
   // body, but EM has to pull them far).
