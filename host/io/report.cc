@@ -101,6 +101,10 @@ void addTrackStatistics(const std::vector<TrackFrame>& track, Evaluation& e) {
     if (frame.lost) {
       e.lost_frames.push_back(frame.frame);
       if (!loss_start) loss_start = frame.frame;
+      if (frame.recovered) {  // lost, and found again by this frame's own search
+        e.losses.push_back({*loss_start, frame.frame - *loss_start + 1, true});
+        loss_start.reset();
+      }
     } else if (loss_start) {
       e.losses.push_back({*loss_start, frame.frame - *loss_start, true});
       loss_start.reset();

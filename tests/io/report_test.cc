@@ -94,6 +94,22 @@ TEST(Evaluate, KnownOffsetsGiveExactMillimetres) {
   EXPECT_EQ(e.lost, (std::vector<bool>{false, false, false, true, true, false, false, false, true, true}));
 }
 
+// A frame lost and found again by its own search (the tracker's drift test) is a loss of one
+// frame that ended in a recovery: two in a row are two losses, as the tracker counts them.
+TEST(Evaluate, AFrameLostAndRecoveredAtOnceIsOneRecoveredLoss) {
+  std::vector<TrackFrame> track = trackFrames();
+  for (TrackFrame& frame : track) frame.lost = frame.frame == 6 || frame.frame == 7, frame.recovered = frame.lost;
+  const JointTable truth = truthTable(11);
+  const Evaluation e = evaluate(offsetTable(truth), truth, track);
+  ASSERT_EQ(e.losses.size(), 2u);
+  EXPECT_EQ(e.losses[0].first_frame, 6);
+  EXPECT_EQ(e.losses[0].frames, 1);
+  EXPECT_TRUE(e.losses[0].recovered);
+  EXPECT_EQ(e.losses[1].first_frame, 7);
+  EXPECT_EQ(e.recoveries, 2);
+  EXPECT_EQ(e.lost_frames, (std::vector<int>{6, 7}));
+}
+
 TEST(Evaluate, LossesRecoveriesParticlesAndSpeedComeFromTheTrack) {
   const Evaluation e = knownCase();
   EXPECT_EQ(e.lost_frames, (std::vector<int>{3, 4, 8, 9, 10}));
