@@ -45,15 +45,18 @@ Synthesized synthesize(const MotionModel& model, const body::BodyModel& body, co
   for (int t = 0; t < options.frames; ++t) {
     out.features.push_back(x);
     out.clusters.push_back(cluster);
-    // Eq. 2 over every cluster, the current one weighted by its stay probability.
-    std::vector<double> log_weights(k_count);
+    // Whether to leave: the cluster's stay probability alone. Eq. 2's density term would decide
+    // it too, but in 38 dimensions the current cluster's density at x dwarfs every other's, so
+    // the walk would almost never leave (measured: far longer runs than the takes have). The
+    // density only chooses among the clusters the automaton leads to.
     const double stay = model.clusters[cluster].stay;
-    const double leave = 1.0 - model.vlmm.probability(state, cluster);
-    for (int k = 0; k < k_count; ++k) {
-      const double p = k == cluster ? stay : (1.0 - stay) * model.vlmm.probability(state, k) / leave;
-      log_weights[k] = logDensity(k, x) + std::log(std::max(p, 1e-300));
+    int next = cluster;
+    if (k_count > 1 && rng.uniform() >= stay) {
+      std::vector<double> log_weights(k_count, -INFINITY);
+      for (int k = 0; k < k_count; ++k)
+        if (k != cluster) log_weights[k] = logDensity(k, x) + std::log(std::max(model.vlmm.probability(state, k), 1e-300));
+      next = drawFromLogWeights(log_weights, rng);
     }
-    const int next = drawFromLogWeights(log_weights, rng);
     if (next == cluster) {
       // Eq. 3: local dynamics with noise from the cluster's own covariance.
       const Eigen::VectorXd noise = model.clusters[cluster].sqrt_cov * standardNormal(model.dimension(), rng);

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <filesystem>
+#include <map>
 #include <set>
 
 #include <gtest/gtest.h>
@@ -167,6 +168,33 @@ TEST(Synthesis, TraversesClustersWithinTheBoundsDeterministically) {
   const auto poses = posesFromFeatures(body, a.features);
   EXPECT_GT(poses[0][2], 0.8);
   EXPECT_TRUE(poses[7].tail(19).isApprox(a.features[7].head(19)));
+}
+
+// The generating process: a walk leaves cluster k with probability 1 − stay_k per frame, so its
+// runs there last 1/(1 − stay_k) frames on average (geometric), whatever the densities say.
+TEST(Synthesis, RunLengthsFollowTheStayProbabilities) {
+  const MotionModel model = learnSynthetic();
+  SynthesisOptions options;
+  options.frames = 20000;
+  options.seed = 11;
+  const Synthesized walk = synthesize(model, body::BodyModel::builtin(), options);
+  std::map<int, std::pair<double, int>> runs;  // cluster → (frames, runs)
+  for (std::size_t t = 0; t < walk.clusters.size();) {
+    std::size_t end = t;
+    while (end < walk.clusters.size() && walk.clusters[end] == walk.clusters[t]) ++end;
+    if (end < walk.clusters.size()) runs[walk.clusters[t]].first += double(end - t), ++runs[walk.clusters[t]].second;
+    t = end;
+  }
+  int checked = 0;
+  for (const auto& [k, run] : runs) {
+    if (run.second < 100) continue;  // too few runs for a mean
+    const double expected = 1.0 / (1.0 - model.clusters[k].stay);
+    // The mean of n geometric run lengths has sd ≈ √stay·expected/√n: 5 sd of slack.
+    const double sd = std::sqrt(model.clusters[k].stay) * expected / std::sqrt(double(run.second));
+    EXPECT_NEAR(run.first / run.second, expected, 5 * sd) << "cluster " << k;
+    ++checked;
+  }
+  EXPECT_GE(checked, 2);
 }
 
 TEST(MotionModel, AOneMinuteChoreographyTakeGivesSeveralUsedClusters) {
