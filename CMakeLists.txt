@@ -128,6 +128,7 @@ add_executable(pirouette
   host/app/cmd_bench.cc
   host/app/cmd_blobs.cc
   host/app/cmd_bench_blobs.cc
+  host/app/cmd_bench_track.cc
   host/app/cmd_bench_render.cc
   host/app/bvh_input.cc
   host/app/cmd_bvh.cc

@@ -95,6 +95,7 @@ void addBenchCommand(CLI::App& app, const GlobalOptions& options) {
   addBenchRenderCommand(*bench, options);
   addBenchHullCommand(*bench, options);
   addBenchBlobsCommand(*bench, options);
+  addBenchTrackCommand(*bench, options);
   auto* kl = bench->add_subcommand("kl", "The particle_kl pass (paper eq. 6)");
   auto opts = std::make_shared<BenchKlOptions>();
   kl->add_option("--particles", opts->particles, "Particles per batch")->check(CLI::Range(1u, 1u << 22))->capture_default_str();

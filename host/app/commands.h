@@ -31,6 +31,7 @@ void addRenderCommand(CLI::App& app, const GlobalOptions& options);
 void addHullCommand(CLI::App& app, const GlobalOptions& options);
 void addBenchHullCommand(CLI::App& bench, const GlobalOptions& options);  // under `bench`
 void addBenchBlobsCommand(CLI::App& bench, const GlobalOptions& options);  // under `bench`
+void addBenchTrackCommand(CLI::App& bench, const GlobalOptions& options);  // under `bench`
 void addEvalCommand(CLI::App& app, const GlobalOptions& options);
 void addTrackCommand(CLI::App& app, const GlobalOptions& options);
 void addCompareCommand(CLI::App& app, const GlobalOptions& options);

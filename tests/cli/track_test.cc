@@ -110,6 +110,30 @@ TEST_F(CliTrack, ABlackoutIsFlaggedLostAndRecoveredFrom) {
   EXPECT_NE(tracked.err.find("recovered"), std::string::npos) << tracked.err;
 }
 
+// The benchmark's report holds both backends' runs with the pipeline's stages (times are not
+// asserted: they are measured, not tested).
+TEST_F(CliTrack, BenchTrackReportsEveryStageOnBothBackends) {
+  const std::string d = dir_.string();
+  const auto bench = runCli("bench track " + d + "/seq --model " + d + "/model.motion --frames 0:3 --particles 50,80 --json");
+  ASSERT_EQ(bench.exit_code, 0) << bench.err;
+  const nlohmann::json report = nlohmann::json::parse(bench.out);
+  for (const char* backend : {"vulkan", "cpu"}) {
+    if (report.at(backend).is_object()) {  // a machine without Vulkan says why
+      EXPECT_TRUE(report.at(backend).contains("unavailable")) << backend;
+      continue;
+    }
+    ASSERT_EQ(report.at(backend).size(), 2u) << backend;
+    EXPECT_EQ(report.at(backend)[1].at("particles"), 80);
+    for (const auto& run : report.at(backend)) {
+      EXPECT_EQ(run.at("frames"), 3);
+      for (const char* stage : {"hull", "search", "blob_em", "propagate", "evaluate", "resample"})
+        EXPECT_TRUE(run.at("stages").contains(stage)) << backend << " " << stage;
+      EXPECT_GT(run.at("fps").get<double>(), 0);
+    }
+  }
+  EXPECT_EQ(runCli("bench track " + d + "/seq --model " + d + "/model.motion --particles 10,x").exit_code, 1);
+}
+
 TEST_F(CliTrack, BadInputsAreClearErrors) {
   const std::string d = dir_.string();
   auto bad = runCli("track " + d + "/seq --model " + d + "/nope.motion -o " + d + "/bad");

@@ -1,0 +1,120 @@
+// `pirouette bench track SEQ --model MODEL`: the whole per-frame pipeline, headless, on the
+// Vulkan backend and on the CPU reference in one run, for several particle counts: per stage the
+// median host milliseconds over the tracked frames (hull — image decoding, background test and
+// carve —, propagate, blob EM, evaluate, resample; the searches of frame 0 and of lost frames
+// separately), frames per second end to end and particle evaluations per second. Nothing is
+// written but the report.
+#include <map>
+#include <memory>
+#include <sstream>
+#include <vector>
+
+#include <fmt/format.h>
+#include <nlohmann/json.hpp>
+
+#include "app/bench_timing.h"
+#include "app/commands.h"
+#include "app/frame_range.h"
+#include "app/track_session.h"
+#include "core/error.h"
+#include "core/timer.h"
+#include "gpu/backend.h"
+
+namespace pirouette::app {
+namespace {
+
+struct BenchTrackCli {
+  std::string sequence, model, frames = "0:20", particles = "250,1000,4000";
+  bool json = false;
+};
+
+std::vector<int> particleCounts(const std::string& text) {
+  std::vector<int> counts;
+  std::stringstream in(text);
+  for (std::string item; std::getline(in, item, ',');) {
+    try {
+      std::size_t used = 0;
+      const int n = std::stoi(item, &used);
+      if (used != item.size() || n < 1) throw std::invalid_argument(item);
+      counts.push_back(n);
+    } catch (const std::exception&) {
+      throw Error(fmt::format("--particles {}: expected positive counts separated by commas", text));
+    }
+  }
+  if (counts.empty()) throw Error("--particles: no counts");
+  return counts;
+}
+
+// One backend, one particle count: every frame tracked, the stages' medians.
+nlohmann::ordered_json benchOne(const GlobalOptions& global, const BenchTrackCli& cli, int particles) {
+  TrackSessionOptions options;
+  options.sequence = cli.sequence;
+  options.model = cli.model;
+  options.tracker.particles = particles;
+  options.tracker.seed = global.seed;
+  TrackSession session(global, options);
+  const auto [first, end] = frameRange(cli.frames, session.sequence().frameCount());
+  std::map<std::string, std::vector<double>> stages;
+  double total_ms = 0, evaluations = 0;
+  int searches = 0;
+  const Stopwatch watch;
+  for (int frame = first; frame < end; ++frame) {
+    const io::TrackFrame result = session.track(frame);
+    for (const StageTiming& t : result.timings) stages[t.name].push_back(t.ms);
+    searches += result.frame == first || result.lost;
+    total_ms += result.frame_ms;
+    evaluations += static_cast<double>(result.particle_evaluations);
+  }
+  const double seconds = watch.seconds();
+  nlohmann::ordered_json stage_ms;
+  for (const auto& [name, values] : stages) stage_ms[name] = {{"median_ms", median(values)}, {"frames", values.size()}};
+  return {{"particles", particles},
+          {"frames", end - first},
+          {"searches", searches},
+          {"stages", stage_ms},
+          {"fps", (end - first) / seconds},
+          {"frame_ms_mean", total_ms / (end - first)},
+          {"particle_evals_per_s", evaluations / seconds}};
+}
+
+void runBenchTrack(const GlobalOptions& global, const BenchTrackCli& cli) {
+  const std::vector<int> counts = particleCounts(cli.particles);
+  nlohmann::ordered_json report = {{"bench", "track"}, {"sequence", cli.sequence}, {"model", cli.model}, {"frames", cli.frames}};
+  for (const char* backend : {"vulkan", "cpu"}) {
+    GlobalOptions options = global;
+    options.backend = backend;
+    nlohmann::ordered_json runs = nlohmann::ordered_json::array();
+    try {
+      for (const int n : counts) {
+        runs.push_back(benchOne(options, cli, n));
+        if (!cli.json) {
+          const auto& r = runs.back();
+          std::string line = fmt::format("{:<7} {:>5} particles  {:>5.1f} fps  {:>9.0f} evals/s ", backend, n, r["fps"].get<double>(),
+                                         r["particle_evals_per_s"].get<double>());
+          for (const auto& [name, stage] : r["stages"].items()) line += fmt::format(" {} {:.1f}", name, stage["median_ms"].get<double>());
+          fmt::print("{} (ms, medians; searches: {})\n", line, r["searches"].get<int>());
+        }
+      }
+      report[backend] = runs;
+    } catch (const gpu::Unavailable& e) {
+      report[backend] = {{"unavailable", e.what()}};
+      if (!cli.json) fmt::print("{:<7} unavailable: {}\n", backend, e.what());
+    }
+  }
+  if (cli.json) fmt::print("{}\n", report.dump());
+}
+
+}  // namespace
+
+void addBenchTrackCommand(CLI::App& bench, const GlobalOptions& global) {
+  auto cli = std::make_shared<BenchTrackCli>();
+  CLI::App* track = bench.add_subcommand("track", "The whole tracking pipeline per frame, both backends, several particle counts");
+  track->add_option("sequence", cli->sequence, "Sequence folder")->required()->check(CLI::ExistingDirectory);
+  track->add_option("--model", cli->model, "Motion model from `pirouette learn`")->required();
+  track->add_option("--frames", cli->frames, "A:B frames to track")->capture_default_str();
+  track->add_option("--particles", cli->particles, "Particle counts, comma-separated")->capture_default_str();
+  track->add_flag("--json", cli->json, "One JSON object on stdout");
+  track->callback([cli, &global] { runBenchTrack(global, *cli); });
+}
+
+}  // namespace pirouette::app
