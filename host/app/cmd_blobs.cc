@@ -59,13 +59,13 @@ PoseTable truthPoses(const io::Sequence& sequence, const body::BodyModel& subjec
   return fs::exists(path) ? io::readPoses(path, subject) : PoseTable{};
 }
 
-PoseTable givenPoses(const BlobsCli& cli, const io::Sequence& sequence, const body::BodyModel& subject) {
+// The poses to fit at: the ground truth (`truth`, already read), or a track's.
+PoseTable givenPoses(const BlobsCli& cli, const PoseTable& truth) {
   if (cli.poses == "truth") {
-    PoseTable poses = truthPoses(sequence, subject);
-    if (poses.empty())
+    if (truth.empty())
       throw Error(fmt::format("{}: no groundtruth/poses.csv; give the poses with --poses TRACK_DIR (a `pirouette track` output)",
                               cli.sequence));
-    return poses;
+    return truth;
   }
   PoseTable poses;
   for (const io::TrackFrame& frame : io::readTrack(fs::path(cli.poses) / "track.jsonl")) poses[frame.frame] = frame.pose;
@@ -161,8 +161,8 @@ class BlobsRun {
         carver_(carve::createVoxelCarver(backend_)),
         fitter_(blob_em::createBlobFitter(backend_)),
         subject_(subjectOf(sequence_)),
-        poses_(givenPoses(cli, sequence_, subject_)),
         truth_(truthPoses(sequence_, subject_)),
+        poses_(givenPoses(cli, truth_)),
         observer_(subject_,
                   cli.appearance.empty() ? vision::AppearanceModel::fromLayout(subject_)
                                          : vision::AppearanceModel::load(cli.appearance, subject_),
@@ -272,7 +272,7 @@ class BlobsRun {
   std::unique_ptr<carve::VoxelCarver> carver_;
   std::unique_ptr<blob_em::BlobFitter> fitter_;
   body::BodyModel subject_;
-  PoseTable poses_, truth_;
+  PoseTable truth_, poses_;  // truth_ first: poses_ may be a copy of it
   tracking::BlobObserver observer_;
   Totals totals_;
 };

@@ -4,7 +4,6 @@
 #include <cmath>
 #include <numeric>
 
-#include <Eigen/LU>
 #include <fmt/format.h>
 
 #include "body/kinematics.h"

@@ -8,13 +8,15 @@
 #include <fstream>
 #include <map>
 #include <numeric>
-#include <sstream>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 
+#include "body/body_model.h"
+#include "io/track_output.h"
 #include "support/run_cli.h"
+#include "vision/appearance.h"
 
 namespace pirouette {
 namespace {
@@ -60,19 +62,12 @@ class CliBlobs : public ::testing::Test {
   static fs::path wrongTrack(const std::string& name, Wrong wrong) {
     const fs::path out = dir_ / name;
     fs::create_directories(out);
-    std::ifstream in(dir_ / "seq" / "groundtruth" / "poses.csv");
     std::ofstream track(out / "track.jsonl");
-    std::string line;
-    std::getline(in, line);  // header
-    while (std::getline(in, line)) {
-      std::stringstream fields(line);
-      std::string field;
-      std::getline(fields, field, ',');
-      const int frame = std::stoi(field);
-      std::vector<double> pose;
-      while (std::getline(fields, field, ',')) pose.push_back(std::stod(field));
-      if (frame >= kEventFirst - 1 && frame < kEventEnd) wrong(pose);
-      track << nlohmann::json{{"frame", frame}, {"pose", pose}, {"joints", {{"pelvis", {pose[0], pose[1], pose[2]}}}}}.dump()
+    // The subject's proportions do not matter here: only the pose values are read back.
+    for (auto [frame, pose] : io::readPoses(dir_ / "seq" / "groundtruth" / "poses.csv", body::BodyModel::builtin())) {
+      std::vector<double> values(pose.data(), pose.data() + pose.size());
+      if (frame >= kEventFirst - 1 && frame < kEventEnd) wrong(values);
+      track << nlohmann::json{{"frame", frame}, {"pose", values}, {"joints", {{"pelvis", {values[0], values[1], values[2]}}}}}.dump()
             << "\n";
     }
     return out;
@@ -111,17 +106,10 @@ TEST_F(CliBlobs, TheSleeveSplitsAndPlainSegmentsDoNot) {
   const fs::path out = dir_ / "split";
   const auto result = runCli("blobs " + (dir_ / "seq").string() + " -o " + out.string() + " --frames 0:8");
   ASSERT_EQ(result.exit_code, 0) << result.err;
+  const body::BodyModel& body = body::BodyModel::builtin();  // same segments as the subject's
   std::map<std::string, std::vector<std::vector<double>>> blobs;  // segment → (offset, r, g, b)
-  std::ifstream in(out / "appearance.txt");
-  for (std::string line; std::getline(in, line);) {
-    std::stringstream fields(line);
-    std::string entry, segment;
-    fields >> entry >> segment;
-    if (entry != "blob") continue;
-    std::vector<double> v(16);  // OFFSET ACROSS_2 ACROSS_3 SIGMA×3 WEIGHT R G B …
-    for (double& x : v) fields >> x;
-    blobs[segment].push_back({v[0], v[7], v[8], v[9]});
-  }
+  for (const vision::AppearanceBlob& b : vision::AppearanceModel::load(out / "appearance.txt", body).blobs())
+    blobs[body.segments()[b.segment].name].push_back({b.offset, b.colour_mean.x(), b.colour_mean.y(), b.colour_mean.z()});
   for (const char* arm : {"l_upper_arm", "r_upper_arm"}) {
     ASSERT_EQ(blobs[arm].size(), 2u) << arm;
     auto parts = blobs[arm];
