@@ -70,12 +70,17 @@ add_library(pirouette_vision STATIC
   host/vision/appearance.cc
   host/vision/background.cc
   host/vision/camera.cc
+  host/vision/draw.cc
+  host/io/frame_sync.cc
+  host/io/live_source.cc
+  host/io/pose_stream.cc
   host/io/rig.cc
   host/io/render_sequence.cc
   host/io/report.cc
   host/io/sequence.cc
   host/io/studio.cc
   host/io/track_output.cc
+  host/io/trc.cc
 )
 target_link_libraries(pirouette_vision PUBLIC pirouette_core ${OpenCV_LIBS} PRIVATE pirouette_assets nlohmann_json::nlohmann_json
                       tomlplusplus::tomlplusplus)
@@ -122,6 +127,27 @@ add_library(pirouette_tracking STATIC
 )
 target_link_libraries(pirouette_tracking PUBLIC pirouette_compute pirouette_vision pirouette_core)
 
+# --- pirouette_viewer: the viewer's picture, composed on the CPU (no window) -----------------
+add_library(pirouette_viewer STATIC
+  host/app/viewer/recording.cc
+  host/app/viewer/scene.cc
+)
+target_link_libraries(pirouette_viewer PUBLIC pirouette_compute pirouette_vision PRIVATE nlohmann_json::nlohmann_json)
+
+# --- pirouette_viewer_window: the GLFW window (optional: without GLFW, `view` still writes
+# snapshots and overlay videos) ---------------------------------------------------------------
+find_package(glfw3 3.3 QUIET)
+find_package(OpenGL QUIET COMPONENTS OpenGL)
+if(glfw3_FOUND AND TARGET OpenGL::GL)
+  add_library(pirouette_viewer_window STATIC host/app/viewer/window.cc)
+  target_link_libraries(pirouette_viewer_window PUBLIC pirouette_viewer PRIVATE glfw OpenGL::GL)
+  target_compile_definitions(pirouette_viewer_window PUBLIC PIROUETTE_HAVE_GLFW)
+  set(PIROUETTE_VIEWER_LIBS pirouette_viewer_window)
+else()
+  message(STATUS "GLFW 3.3 or OpenGL not found (libglfw3-dev): `pirouette view` without a window")
+  set(PIROUETTE_VIEWER_LIBS pirouette_viewer)
+endif()
+
 # --- the command line -----------------------------------------------------------------------
 add_executable(pirouette
   host/app/main.cc
@@ -142,10 +168,13 @@ add_executable(pirouette
   host/app/cmd_eval.cc
   host/app/cmd_track.cc
   host/app/cmd_compare.cc
+  host/app/cmd_export.cc
+  host/app/cmd_view.cc
   host/app/frame_range.cc
   host/app/track_session.cc
 )
 target_link_libraries(pirouette PRIVATE pirouette_tracking pirouette_compute pirouette_vision CLI11::CLI11 nlohmann_json::nlohmann_json)
+target_link_libraries(pirouette PRIVATE ${PIROUETTE_VIEWER_LIBS})
 set_target_properties(pirouette PROPERTIES RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}")
 
 if(PIROUETTE_BUILD_TESTS)

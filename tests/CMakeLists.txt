@@ -10,6 +10,9 @@ add_executable(pirouette_tests
   io/studio_test.cc
   io/sequence_test.cc
   io/track_output_test.cc
+  io/trc_test.cc
+  io/frame_sync_test.cc
+  io/pose_stream_test.cc
   io/report_test.cc
   gpu/context_test.cc
   motion/mixture_test.cc
@@ -24,6 +27,8 @@ add_executable(pirouette_tests
   cli/cli_test.cc
   cli/blobs_test.cc
   cli/track_test.cc
+  cli/live_test.cc
+  app/view_test.cc
 )
 target_include_directories(pirouette_tests PRIVATE "${CMAKE_CURRENT_SOURCE_DIR}")
 target_link_libraries(pirouette_tests PRIVATE pirouette_tracking pirouette_compute pirouette_vision GTest::gtest_main nlohmann_json::nlohmann_json)

@@ -18,7 +18,6 @@
 #include <map>
 #include <memory>
 
-#include <Eigen/Eigenvalues>
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -35,6 +34,7 @@
 #include "io/track_output.h"
 #include "pipelines/carve/observe.h"
 #include "tracking/blob_observer.h"
+#include "vision/draw.h"
 
 namespace pirouette::app {
 namespace {
@@ -78,25 +78,6 @@ const Eigen::VectorXd& poseAt(const PoseTable& poses, int frame, const std::stri
   return it->second;
 }
 
-// The 2σ ellipse of a 3-D Gaussian seen by a camera: the projection linearised at the mean.
-std::optional<cv::RotatedRect> projectedEllipse(const vision::Camera& camera, const Gaussian3& shape) {
-  const auto centre = camera.project(shape.mean);
-  if (!centre) return std::nullopt;
-  constexpr double kStep = 1e-3;  // m: central differences of the projection
-  Eigen::Matrix<double, 2, 3> jacobian;
-  for (int axis = 0; axis < 3; ++axis) {
-    const Eigen::Vector3d step = Eigen::Vector3d::Unit(axis) * kStep;
-    const auto plus = camera.project(shape.mean + step), minus = camera.project(shape.mean - step);
-    if (!plus || !minus) return std::nullopt;
-    jacobian.col(axis) = (*plus - *minus) / (2 * kStep);
-  }
-  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> solver(jacobian * shape.cov * jacobian.transpose());
-  const Eigen::Vector2d axes = 2 * 2 * solver.eigenvalues().cwiseMax(0).cwiseSqrt();  // full lengths of 2σ
-  const Eigen::Vector2d major = solver.eigenvectors().col(1);
-  return cv::RotatedRect(cv::Point2f(centre->x(), centre->y()), cv::Size2f(axes[1], axes[0]),
-                         static_cast<float>(std::atan2(major.y(), major.x()) * 180 / M_PI));
-}
-
 // The cameras side by side, each cropped to the subject, each observed blob a translucent
 // ellipse in its own colour.
 cv::Mat overlayPicture(const io::Sequence& sequence, int frame, const std::vector<ColourBlob>& blobs) {
@@ -105,17 +86,7 @@ cv::Mat overlayPicture(const io::Sequence& sequence, int frame, const std::vecto
   for (std::size_t c = 0; c < sequence.cameras().size(); ++c) {
     const vision::Camera& camera = sequence.cameras()[c];
     cv::Mat image = sequence.image(static_cast<int>(c), frame);
-    cv::Mat painted = image.clone();
-    cv::Rect subject;
-    for (const ColourBlob& blob : blobs) {
-      const auto ellipse = projectedEllipse(camera, blob.shape);
-      if (!ellipse) continue;
-      const Eigen::Vector3d rgb = blob.colour_mean.cwiseMax(0).cwiseMin(1) * 255;
-      cv::ellipse(painted, *ellipse, cv::Scalar(rgb.z(), rgb.y(), rgb.x()), cv::FILLED, cv::LINE_AA);
-      cv::ellipse(image, *ellipse, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
-      subject |= ellipse->boundingRect();
-    }
-    cv::addWeighted(image, 0.4, painted, 0.6, 0.0, image);
+    const cv::Rect subject = vision::drawBlobs(image, camera, blobs);
     // The subject with a margin of half its height, as a 3:4 tile, inside the image.
     const int height = std::min(image.rows, std::max(subject.height * 3 / 2, 64));
     const int width = std::min(image.cols, height * 3 / 4);

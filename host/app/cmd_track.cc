@@ -2,19 +2,28 @@
 // the colour visual hull (carve), blob EM and the particle filter — writing track.jsonl,
 // joints3d.csv and poses.bvh as the frames come (io/track_output.h), and the learned
 // appearance model.
-#include <cmath>
+// `pirouette track --live SOURCES… --calib DIR --model MODEL -o OUT/`: the same over cameras,
+// videos or image folders as they come (io/live_source.h), with the empty scene learned first,
+// stale frame sets dropped, the poses streamed, and Ctrl-C ending the run with every file whole.
+#include <algorithm>
+#include <atomic>
+#include <csignal>
 #include <filesystem>
-#include <fstream>
 
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
 
 #include "app/commands.h"
 #include "app/track_session.h"
 #include "core/error.h"
+#include "io/frame_sync.h"
+#include "io/live_source.h"
+#include "io/pose_stream.h"
 
 namespace pirouette::app {
 namespace {
+namespace fs = std::filesystem;
 
 struct TrackCli {
   std::string sequence, model, output, frames, appearance, foreground = "auto";
@@ -23,10 +32,17 @@ struct TrackCli {
   double voxel = 0.02;
   int em_iterations = tracking::ObserverOptions().em_iterations;
   bool force = false;
+  // --live
+  std::vector<std::string> live;
+  std::string calib, background, stream;
+  int background_frames = 10;
+  bool realtime = true;
+  double fps = 0;
+  int queue = 2;
+  int throttle_ms = 0;
 };
 
-void runTrack(const GlobalOptions& global, const TrackCli& cli) {
-  io::checkOutputFolder(cli.output, cli.force);
+TrackSessionOptions sessionOptions(const GlobalOptions& global, const TrackCli& cli) {
   TrackSessionOptions options;
   options.sequence = cli.sequence;
   options.model = cli.model;
@@ -37,19 +53,119 @@ void runTrack(const GlobalOptions& global, const TrackCli& cli) {
   options.tracker.observation.voxel = cli.voxel;
   options.tracker.observation.em_iterations = cli.em_iterations;
   options.tracker.seed = global.seed;
+  return options;
+}
+
+std::string summaryLine(const TrackCli& cli, int particles, const TrackSummary& summary) {
+  return fmt::format("track frames={} filter={} particles={} lost_frames={} recoveries={} particle_evals={:.0f} fps={:.1f} backend={}",
+                     summary.frames, cli.filter, particles, summary.lost, summary.recoveries, summary.particle_evals, summary.fps,
+                     summary.backend);
+}
+
+void runTrack(const GlobalOptions& global, const TrackCli& cli) {
+  io::checkOutputFolder(cli.output, cli.force);
+  const TrackSessionOptions options = sessionOptions(global, cli);
   TrackSession session(global, options);
   const TrackSummary summary = trackInto(session, cli.frames, cli.output, cli.force);
-  fmt::print("track frames={} filter={} particles={} lost_frames={} recoveries={} particle_evals={:.0f} fps={:.1f} backend={}\n",
-             summary.frames, cli.filter, options.tracker.particles, summary.lost, summary.recoveries, summary.particle_evals,
-             summary.fps, summary.backend);
+  fmt::print("{}\n", summaryLine(cli, options.tracker.particles, summary));
+}
+
+// --- live ---------------------------------------------------------------------------------------
+
+// Set by SIGINT/SIGTERM; the tracking loop looks at it between frame sets. Lock-free, so a
+// signal handler may store to it.
+std::atomic<bool> g_stop{false};
+static_assert(std::atomic<bool>::is_always_lock_free);
+
+void requestStop(int number) {
+  g_stop.store(true);
+  std::signal(number, SIG_DFL);  // a second Ctrl-C ends the process at once
+}
+
+// The empty scene per camera: the plates in DIR/<camera>/ (--background), else the first
+// frames of every source.
+LiveInput liveInput(const TrackCli& cli, std::vector<std::unique_ptr<io::LiveSource>>& sources, io::Calibration calibration) {
+  LiveInput live;
+  std::vector<std::vector<cv::Mat>> frames;
+  if (!cli.background.empty()) {
+    for (const vision::Camera& camera : calibration.cameras) {
+      const fs::path folder = fs::path(cli.background) / camera.name;
+      if (!fs::is_directory(folder))
+        throw Error(fmt::format("--background {}: no folder {} of empty-scene images for camera '{}'", cli.background, folder.string(),
+                                camera.name));
+      io::LiveSource plates(folder.string());
+      if (plates.size() != cv::Size(camera.width, camera.height))
+        throw Error(fmt::format("{}: plates are {}x{} but camera '{}' is calibrated for {}x{}", folder.string(), plates.size().width,
+                                plates.size().height, camera.name, camera.width, camera.height));
+      frames.emplace_back();
+      for (cv::Mat plate; plates.read(plate);) frames.back().push_back(plate.clone());
+    }
+    live.foreground = fmt::format("background model from the empty-scene images in {}", cli.background);
+  } else {
+    spdlog::info("background capture: the first {} frames of every source are the empty scene", cli.background_frames);
+    frames = io::readFrames(sources, cli.background_frames);
+    live.foreground = fmt::format("background model from the first {} frames of every source", cli.background_frames);
+  }
+  for (const std::vector<cv::Mat>& plates : frames) live.backgrounds.push_back(vision::BackgroundModel::learn(plates));
+  live.calibration = std::move(calibration);
+  return live;
+}
+
+nlohmann::json liveProvenance(const TrackCli& cli) {
+  return {{"live", cli.live},
+          {"realtime", cli.realtime},
+          {"queue", cli.queue},
+          {"background", cli.background.empty() ? fmt::format("first {} frames", cli.background_frames) : cli.background}};
+}
+
+void runLive(const GlobalOptions& global, const TrackCli& cli) {
+  io::checkOutputFolder(cli.output, cli.force);
+  // The stream first: a port in use is found before the long preparations.
+  const std::unique_ptr<io::PoseStream> stream = cli.stream.empty() ? nullptr : io::PoseStream::open(cli.stream);
+  io::Calibration calibration = io::openCalibration(cli.calib);
+  std::vector<std::unique_ptr<io::LiveSource>> sources = io::openSources(cli.live, calibration);
+  const TrackSessionOptions options = sessionOptions(global, cli);
+  TrackSession session(global, options, liveInput(cli, sources, std::move(calibration)));
+
+  const bool devices = std::any_of(sources.begin(), sources.end(), [](const auto& s) { return s->isDevice(); });
+  io::FrameSync sync(static_cast<int>(sources.size()), devices ? io::FrameSync::Match::kTimestamp : io::FrameSync::Match::kIndex,
+                     static_cast<std::size_t>(cli.queue), devices || cli.realtime);
+  std::signal(SIGINT, requestStop);
+  std::signal(SIGTERM, requestStop);
+  LiveTrackOptions live{cli.output, cli.force, liveProvenance(cli), stream.get(), cli.throttle_ms, &g_stop};
+  LiveSummary summary;
+  {
+    io::LiveCapture capture(sources, sync, {cli.realtime, cli.fps});
+    summary = trackLiveInto(session, sync, live);
+  }
+  spdlog::info("live run ended: {}", summary.ended.empty() ? "no frame set came" : summary.ended);
+  // With the poses on stdout, the summary goes to stderr so stdout stays JSON lines.
+  std::FILE* to = cli.stream == "-" ? stderr : stdout;
+  fmt::print(to, "{} dropped={} latency_ms_median={:.1f} latency_ms_p95={:.1f}\n", summaryLine(cli, options.tracker.particles, summary),
+             summary.dropped, summary.latency_median_ms, summary.latency_p95_ms);
+}
+
+void checkMode(const TrackCli& cli, const CLI::App& track) {
+  if (cli.live.empty()) {
+    if (cli.sequence.empty()) throw CLI::RequiredError("SEQ or --live SOURCES…");
+    for (const char* option : {"--calib", "--background", "--background-frames", "--stream", "--queue", "--realtime", "--fps"})
+      if (track.count(option) > 0) throw CLI::ValidationError(option, "applies to --live only");
+    return;
+  }
+  if (!cli.sequence.empty()) throw CLI::ValidationError("--live", "tracks sources, not a sequence: give one or the other");
+  if (cli.calib.empty()) throw CLI::RequiredError("--calib (with --live)");
+  for (const char* option : {"--frames", "--foreground"})
+    if (track.count(option) > 0) throw CLI::ValidationError(option, "applies to recorded sequences only");
+  if (track.count("--background") > 0 && track.count("--background-frames") > 0)
+    throw CLI::ValidationError("--background", "give --background or --background-frames, not both");
 }
 
 }  // namespace
 
 void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
   auto cli = std::make_shared<TrackCli>();
-  CLI::App* track = app.add_subcommand("track", "Track the body through a sequence (hull, blob EM, particle filter)");
-  track->add_option("sequence", cli->sequence, "Sequence folder (pirouette/EasyMocap, PARSEC or Pose2Sim)")->required();
+  CLI::App* track = app.add_subcommand("track", "Track the body through a sequence or live sources (hull, blob EM, particle filter)");
+  track->add_option("sequence", cli->sequence, "Sequence folder (pirouette/EasyMocap, PARSEC or Pose2Sim)");
   track->add_option("--model", cli->model, "Motion model from `pirouette learn`")->required();
   track->add_option("-o,--output", cli->output, "Output folder (track.jsonl, joints3d.csv, poses.bvh)")->required();
   track->add_option("--filter", cli->filter, "vlmm (paper), condensation or apf (baselines)")->capture_default_str();
@@ -62,7 +178,32 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
   track->add_option("--foreground", cli->foreground, "auto | silhouettes | background")->capture_default_str();
   track->add_option("--appearance", cli->appearance, "Start from this appearance model instead of learning one");
   track->add_flag("--force", cli->force, "Replace the track files in a non-empty output folder");
-  track->callback([cli, &global] { runTrack(global, *cli); });
+  track->add_option("--live", cli->live, "Track these sources as they come, one per camera of --calib: /dev/videoN or an index, a video, an image folder")
+      ->expected(1, -1);
+  track->add_option("--calib", cli->calib, "With --live: a sequence folder, or a folder with intri.yml and extri.yml");
+  track->add_option("--background", cli->background, "With --live: empty-scene images in DIR/<camera>/ (instead of --background-frames)");
+  track->add_option("--background-frames", cli->background_frames, "With --live: the first K frames of every source are the empty scene")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  track->add_flag("--realtime,!--no-realtime", cli->realtime,
+                  "With --live: play files at their frame rate, dropping frame sets the tracker has no time for (default); "
+                  "--no-realtime: as fast as the tracker goes, none dropped");
+  track->add_option("--fps", cli->fps, "With --live: the frame rate files are played at (default: the video's, else 30)")
+      ->check(CLI::PositiveNumber);
+  track->add_option("--queue", cli->queue, "With --live: frame sets waiting for the tracker at most")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  track->add_option("--stream", cli->stream, "With --live: the track.jsonl lines also to - (stdout) or tcp://127.0.0.1:PORT");
+  // Tests only: a slower tracker, to make frame sets drop.
+  track->add_option("--throttle-ms", cli->throttle_ms)->check(CLI::NonNegativeNumber)->group("");
+  track->callback([cli, &global, track] {
+    checkMode(*cli, *track);
+    if (cli->live.empty()) {
+      runTrack(global, *cli);
+    } else {
+      runLive(global, *cli);
+    }
+  });
 }
 
 }  // namespace pirouette::app

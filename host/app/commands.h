@@ -36,5 +36,7 @@ void addEvalCommand(CLI::App& app, const GlobalOptions& options);
 void addTrackCommand(CLI::App& app, const GlobalOptions& options);
 void addCompareCommand(CLI::App& app, const GlobalOptions& options);
 void addBlobsCommand(CLI::App& app, const GlobalOptions& options);
+void addViewCommand(CLI::App& app, const GlobalOptions& options);
+void addExportCommand(CLI::App& app, const GlobalOptions& options);
 
 }  // namespace pirouette::app

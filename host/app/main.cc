@@ -53,6 +53,8 @@ int run(int argc, char** argv) {
   addEvalCommand(app, options);
   addTrackCommand(app, options);
   addCompareCommand(app, options);
+  addViewCommand(app, options);
+  addExportCommand(app, options);
 
   try {
     app.parse(argc, argv);

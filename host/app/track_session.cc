@@ -1,6 +1,9 @@
 #include "app/track_session.h"
 
+#include <algorithm>
+#include <cmath>
 #include <fstream>
+#include <thread>
 
 #include <spdlog/spdlog.h>
 
@@ -14,6 +17,16 @@ namespace pirouette::app {
 namespace {
 
 Eigen::Vector3d vector3(const nlohmann::json& j) { return {j.at(0).get<double>(), j.at(1).get<double>(), j.at(2).get<double>()}; }
+
+// What carve::observe decides for a sequence, for cameras whose backgrounds were learned live.
+carve::Observation liveObservation(const io::Calibration& calibration, double voxel, LiveInput& live) {
+  carve::Observation observation;
+  observation.volume = calibration.volume ? *calibration.volume : vision::jointlySeenVolume(calibration.cameras);
+  observation.grid = carve::CarveGrid::fit(observation.volume, voxel);
+  observation.foreground = std::move(live.foreground);
+  observation.backgrounds = std::move(live.backgrounds);
+  return observation;
+}
 
 }  // namespace
 
@@ -33,9 +46,9 @@ int defaultParticles(tracking::FilterKind filter) {
   return filter == tracking::FilterKind::kCondensation ? 5000 : 1000;
 }
 
-body::BodyModel subjectOf(const io::Sequence& sequence) {
+body::BodyModel subjectOf(const std::filesystem::path& folder) {
   body::BodyModel subject = body::BodyModel::builtin();
-  const auto meta = sequence.folder() / "meta.json";
+  const auto meta = folder / "meta.json";
   std::ifstream in(meta);
   if (!in) return subject;
   try {
@@ -54,23 +67,25 @@ body::BodyModel subjectOf(const io::Sequence& sequence) {
   return subject;
 }
 
-TrackSession::TrackSession(const GlobalOptions& global, const TrackSessionOptions& options)
-    : sequence_(io::Sequence::open(options.sequence)),
-      observation_(carve::observe(sequence_, options.tracker.observation.voxel, carve::parseForegroundSource(options.foreground))),
+TrackSession::TrackSession(const GlobalOptions& global, const TrackSessionOptions& options, std::optional<LiveInput> live)
+    : sequence_(live ? std::nullopt : std::optional<io::Sequence>(io::Sequence::open(options.sequence))),
+      calibration_(live ? std::move(live->calibration) : io::calibrationOf(*sequence_)),
+      observation_(live ? liveObservation(calibration_, options.tracker.observation.voxel, *live)
+                        : carve::observe(*sequence_, options.tracker.observation.voxel, carve::parseForegroundSource(options.foreground))),
       backend_(openBackend(global)),
       carver_(carve::createVoxelCarver(backend_)),
       fitter_(blob_em::createBlobFitter(backend_)),
       evaluator_(particle_kl::createParticleKl(backend_)),
       model_(motion::loadMotionModel(options.model)) {
-  body::BodyModel subject = subjectOf(sequence_);
+  body::BodyModel subject = subjectOf(calibration_.folder);
   vision::AppearanceModel appearance = options.appearance.empty() ? vision::AppearanceModel::fromLayout(subject)
                                                                  : vision::AppearanceModel::load(options.appearance, subject);
   points_ = io::groundTruthPoints(subject);
   tracker_ = std::make_unique<tracking::Tracker>(std::move(subject), model_, std::move(appearance), *fitter_, *evaluator_,
                                                  options.tracker);
   run_.filter = tracking::toString(options.tracker.filter);
-  run_.fps = sequence_.fps();
-  run_.provenance = {{"sequence", options.sequence},
+  run_.fps = calibration_.fps;
+  run_.provenance = {{live ? "calibration" : "sequence", live ? calibration_.folder.string() : options.sequence},
                      {"model", options.model},
                      {"appearance", options.appearance.empty() ? "learned" : options.appearance},
                      {"particles", options.tracker.particles},
@@ -86,9 +101,27 @@ std::vector<std::string> TrackSession::jointNames() const {
   return names;
 }
 
+const io::Sequence& TrackSession::sequence() const {
+  if (!sequence_) throw Error("a live tracking session has no recorded sequence");
+  return *sequence_;
+}
+
 io::TrackFrame TrackSession::track(int frame) {
   Stopwatch watch;
-  const carve::CarveResult hull = carve::carveFrame(*carver_, sequence_, observation_, frame);
+  return estimate(frame, carve::carveFrame(*carver_, sequence(), observation_, frame), watch);
+}
+
+// carve::carveFrame on images in memory (live frames have backgrounds, never silhouettes).
+io::TrackFrame TrackSession::track(int frame, const std::vector<cv::Mat>& images) {
+  Stopwatch watch;
+  carver_->configure(calibration_.cameras, observation_.grid, &observation_.backgrounds);
+  carve::CarveResult hull = carver_->carve(images);
+  for (std::size_t c = 0; c < images.size(); ++c)
+    if (carve::isDark(images[c], observation_.backgrounds[c])) hull.dark_cameras.push_back(calibration_.cameras[c].name);
+  return estimate(frame, hull, watch);
+}
+
+io::TrackFrame TrackSession::estimate(int frame, const carve::CarveResult& hull, Stopwatch& watch) {
   if (hull.overflow) spdlog::warn("frame {}: the hull overflowed its buffers; tracking on what it kept", frame);
   voxels_ = voxelsOf(observation_.grid, hull);
   const double hull_ms = watch.lap() * 1e3;
@@ -133,6 +166,58 @@ TrackSummary trackInto(TrackSession& session, const std::string& frames, const s
   summary.particle_evals = static_cast<double>(evaluations) / summary.frames;
   summary.fps = summary.frames / watch.seconds();
   summary.backend = session.backendName();
+  return summary;
+}
+
+namespace {
+
+// The nearest-rank quantile q of `values` (sorted in place); 0 when there are none.
+double quantile(std::vector<double>& values, double q) {
+  if (values.empty()) return 0;
+  std::sort(values.begin(), values.end());
+  const auto rank = static_cast<std::size_t>(std::ceil(q * values.size()));
+  return values[std::clamp<std::size_t>(rank, 1, values.size()) - 1];
+}
+
+}  // namespace
+
+LiveSummary trackLiveInto(TrackSession& session, io::FrameSync& sync, const LiveTrackOptions& options) {
+  io::TrackRun run = session.run();
+  run.provenance.update(options.provenance);
+  io::TrackWriter writer(options.out, session.tracker().subject(), session.jointNames(), run, options.force);
+  std::optional<io::NewLines> lines;
+  if (options.stream) lines.emplace(options.out / "track.jsonl");
+  const Stopwatch watch;
+  LiveSummary summary;
+  long long evaluations = 0;
+  std::vector<double> latencies;
+  while (!options.stop->load()) {
+    // A short wait, so that a stop is seen while no frame set comes.
+    std::optional<io::FrameSet> set = sync.pop(std::chrono::milliseconds(100));
+    if (!set) {
+      if (sync.finished()) break;
+      continue;
+    }
+    const io::TrackFrame result = session.track(static_cast<int>(set->index), set->images);
+    if (options.throttle_ms > 0) std::this_thread::sleep_for(std::chrono::milliseconds(options.throttle_ms));
+    writer.write(result);
+    if (lines)
+      for (const std::string& line : lines->next()) options.stream->send(line);
+    latencies.push_back(std::chrono::duration<double, std::milli>(io::LiveClock::now() - set->grabbed).count());
+    summary.lost += result.lost;
+    summary.recoveries += result.recovered;
+    evaluations += result.particle_evaluations;
+    ++summary.frames;
+  }
+  summary.ended = options.stop->load() ? "interrupted" : sync.endReason();
+  writer.finish();
+  session.tracker().appearance().save(options.out / "appearance.txt", session.tracker().subject());
+  summary.particle_evals = summary.frames > 0 ? static_cast<double>(evaluations) / summary.frames : 0;
+  summary.fps = summary.frames / watch.seconds();
+  summary.backend = session.backendName();
+  summary.dropped = sync.dropped();
+  summary.latency_median_ms = quantile(latencies, 0.5);
+  summary.latency_p95_ms = quantile(latencies, 0.95);
   return summary;
 }
 

@@ -1,15 +1,21 @@
 #pragma once
-// Everything one tracking run holds, so `track`, `compare` and `bench track` run the same
-// pipeline: the sequence and its observation (foreground source, capture volume, voxel grid),
+// Everything one tracking run holds, so `track` (recorded or live), `compare` and `bench track`
+// run the same pipeline: the cameras and their observation (foreground source, capture volume, voxel grid),
 // the backend's three passes (carve, blob EM, particle KL), the subject's body model, the motion
 // and appearance models, and the tracker.
+#include <atomic>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
 #include "app/commands.h"
+#include "core/timer.h"
+#include "io/frame_sync.h"
+#include "io/live_source.h"
 #include "io/render_sequence.h"
 #include "io/sequence.h"
+#include "io/pose_stream.h"
 #include "io/track_output.h"
 #include "motion/motion_model.h"
 #include "pipelines/blob_em/blob_em.h"
@@ -32,25 +38,40 @@ tracking::Voxels voxelsOf(const carve::CarveGrid& grid, const carve::CarveResult
 // Particles per filter when none are asked for: the paper's §6 set-up.
 int defaultParticles(tracking::FilterKind filter);
 
-// The subject's proportions: SEQ/meta.json's "subject" segments when present (what a
+// The subject's proportions: FOLDER/meta.json's "subject" segments when present (what a
 // calibration session would measure), else the built-in body model.
-body::BodyModel subjectOf(const io::Sequence& sequence);
+body::BodyModel subjectOf(const std::filesystem::path& folder);
+inline body::BodyModel subjectOf(const io::Sequence& sequence) { return subjectOf(sequence.folder()); }
+
+// Frames that come from elsewhere than a recorded sequence (`track --live`): the calibration
+// the sources were checked against and the background models learned when the run started.
+struct LiveInput {
+  io::Calibration calibration;
+  std::vector<vision::BackgroundModel> backgrounds;  // one per camera
+  std::string foreground;                            // how they were learned, in words
+};
 
 class TrackSession {
  public:
-  TrackSession(const GlobalOptions& global, const TrackSessionOptions& options);
+  // Without `live`, opens options.sequence and tracks its frames by index.
+  TrackSession(const GlobalOptions& global, const TrackSessionOptions& options, std::optional<LiveInput> live = std::nullopt);
 
-  // Carves and tracks one frame (frames must come in increasing order).
+  // Carves and tracks one frame (frames must come in increasing order): the sequence's frame
+  // `frame`, or the given images (one per camera, the calibration's size) numbered `frame`.
   io::TrackFrame track(int frame);
+  io::TrackFrame track(int frame, const std::vector<cv::Mat>& images);
 
-  const io::Sequence& sequence() const { return sequence_; }
+  const io::Sequence& sequence() const;  // a recorded session's; throws Error for a live one
   tracking::Tracker& tracker() { return *tracker_; }
   std::vector<std::string> jointNames() const;
   io::TrackRun run() const { return run_; }
   std::string backendName() const { return carver_->name(); }
 
  private:
-  io::Sequence sequence_;
+  io::TrackFrame estimate(int frame, const carve::CarveResult& hull, Stopwatch& watch);
+
+  std::optional<io::Sequence> sequence_;  // none when live
+  io::Calibration calibration_;
   carve::Observation observation_;
   gpu::Backend backend_;
   std::unique_ptr<carve::VoxelCarver> carver_;
@@ -73,5 +94,24 @@ struct TrackSummary {
 // Tracks frames [first, end) of the session's sequence into `out` (io::TrackWriter), with a
 // progress line, and saves the learned appearance model beside the track.
 TrackSummary trackInto(TrackSession& session, const std::string& frames, const std::filesystem::path& out, bool force);
+
+struct LiveTrackOptions {
+  std::filesystem::path out;
+  bool force = false;
+  nlohmann::json provenance;        // added to the session's (the sources, the capture settings)
+  io::PoseStream* stream = nullptr;  // every track.jsonl line also goes here
+  int throttle_ms = 0;               // a slower tracker, to test dropping
+  const std::atomic<bool>* stop = nullptr;  // set (by a signal handler) to end the run
+};
+
+struct LiveSummary : TrackSummary {
+  long dropped = 0;  // frame sets the tracker never saw
+  double latency_median_ms = 0, latency_p95_ms = 0;  // frame set grabbed → its pose written
+  std::string ended;  // why the run ended, in words
+};
+
+// Tracks the frame sets of `sync` as they come, until it finishes or *options.stop is set,
+// into options.out (as trackInto), and saves the learned appearance model beside the track.
+LiveSummary trackLiveInto(TrackSession& session, io::FrameSync& sync, const LiveTrackOptions& options);
 
 }  // namespace pirouette::app

@@ -15,6 +15,7 @@
 #include "core/error.h"
 #include "core/text_lines.h"
 #include "io/render_sequence.h"
+#include "io/trc.h"
 
 namespace pirouette::io {
 namespace fs = std::filesystem;
@@ -25,7 +26,7 @@ using Json = nlohmann::ordered_json;
 
 constexpr const char* kJointsHeader = "frame,joint,x,y,z";
 // Everything a track run and `pirouette eval` write: what `force` replaces.
-constexpr const char* kRunFiles[] = {"track.jsonl", "joints3d.csv", "poses.bvh", "run.json",
+constexpr const char* kRunFiles[] = {"track.jsonl", "joints3d.csv", "poses.bvh", "poses.trc", "run.json",
                                      "report.json", "error.svg",    "error.png"};
 
 std::ofstream openForWriting(const fs::path& path) {
@@ -67,7 +68,7 @@ Json frameJson(const TrackFrame& frame, const std::vector<std::string>& names) {
   for (std::size_t i = 0; i < names.size(); ++i) joints[names[i]] = {frame.joints[i].x(), frame.joints[i].y(), frame.joints[i].z()};
   Json timings = Json::object();
   for (const StageTiming& timing : frame.timings) timings[timing.name] = timing.ms;
-  return {{"frame", frame.frame},
+  Json line = {{"frame", frame.frame},
           {"pose", std::vector<double>(frame.pose.data(), frame.pose.data() + frame.pose.size())},
           {"joints", joints},
           {"cluster", frame.cluster},
@@ -80,6 +81,20 @@ Json frameJson(const TrackFrame& frame, const std::vector<std::string>& names) {
           {"voxels", frame.voxels},
           {"timings", timings},
           {"frame_ms", frame.frame_ms}};
+  if (!frame.observed.empty()) {
+    Json blobs = Json::array();
+    for (const ColourBlob& blob : frame.observed) {
+      const Eigen::Matrix3d& c = blob.shape.cov;
+      const Eigen::Vector3d& m = blob.shape.mean;
+      const Eigen::Vector3d& colour = blob.colour_mean;
+      blobs.push_back({{"weight", blob.weight},
+                       {"mean", {m.x(), m.y(), m.z()}},
+                       {"cov", {c(0, 0), c(0, 1), c(0, 2), c(1, 1), c(1, 2), c(2, 2)}},
+                       {"colour", {colour.x(), colour.y(), colour.z()}}});
+    }
+    line["blobs"] = std::move(blobs);
+  }
+  return line;
 }
 
 Json segmentsJson(const body::BodyModel& model) {
@@ -198,6 +213,38 @@ std::vector<StageTiming> timingsOf(const Json& object, const Place& at) {
   return result;
 }
 
+std::vector<double> numbers(const Json& value, std::size_t count, const std::string& what, const Place& at) {
+  if (!value.is_array() || value.size() != count) at.fail(fmt::format("{} is not {} numbers: {}", what, count, shown(value)));
+  std::vector<double> result;
+  for (const Json& v : value) {
+    if (!v.is_number()) at.fail(fmt::format("{} is not {} numbers: {}", what, count, shown(value)));
+    result.push_back(v.get<double>());
+  }
+  return result;
+}
+
+std::vector<ColourBlob> blobsOf(const Json& object, const Place& at) {
+  const Json* blobs = find(object, "blobs");
+  if (!blobs || blobs->is_null()) return {};
+  if (!blobs->is_array()) at.fail("'blobs' is not an array");
+  std::vector<ColourBlob> result;
+  for (std::size_t i = 0; i < blobs->size(); ++i) {
+    const Json& blob = (*blobs)[i];
+    const std::string what = fmt::format("'blobs'[{}]", i);
+    if (!blob.is_object()) at.fail(what + " is not an object");
+    ColourBlob out;
+    out.weight = number(required(blob, "weight", at), what + " weight", at);
+    const auto m = numbers(required(blob, "mean", at), 3, what + " mean", at);
+    const auto c = numbers(required(blob, "cov", at), 6, what + " cov", at);
+    const auto colour = numbers(required(blob, "colour", at), 3, what + " colour", at);
+    out.shape.mean = Eigen::Vector3d(m[0], m[1], m[2]);
+    out.shape.cov << c[0], c[1], c[2], c[1], c[3], c[4], c[2], c[4], c[5];
+    out.colour_mean = Eigen::Vector3d(colour[0], colour[1], colour[2]);
+    result.push_back(out);
+  }
+  return result;
+}
+
 TrackFrame frameOf(const Json& object, std::vector<std::string>& names, const Place& at) {
   if (!object.is_object()) at.fail("not a JSON object");
   TrackFrame frame;
@@ -215,6 +262,7 @@ TrackFrame frameOf(const Json& object, std::vector<std::string>& names, const Pl
   frame.voxels = optionalInteger<int>(object, "voxels", 0, at);
   frame.timings = timingsOf(object, at);
   frame.frame_ms = optionalNumber(object, "frame_ms", at);
+  frame.observed = blobsOf(object, at);
   return frame;
 }
 
@@ -301,12 +349,16 @@ void TrackWriter::write(const TrackFrame& frame) {
   joints_ << jointRows(frame.frame, joint_names_, frame.joints) << std::flush;
   if (!track_ || !joints_) throw Error(fmt::format("{}: cannot write", out_.string()));
   poses_.push_back(frame.pose);
+  joints_by_frame_.emplace_back(frame.frame, frame.joints);
   last_frame_ = frame.frame;
 }
 
 void TrackWriter::finish() {
   if (finished_) return;
   writeFileAtomically(out_ / "poses.bvh", body::formatBvh(body::modelToBvh(subject_, poses_, run_.fps)));
+  std::vector<TrcFrame> trc;
+  for (const auto& [number, joints] : joints_by_frame_) trc.push_back({number, joints});
+  writeTrc(out_ / "poses.trc", run_.fps, joint_names_, trc);
   track_.close();
   joints_.close();
   if (!track_ || !joints_) throw Error(fmt::format("{}: cannot write", out_.string()));
@@ -323,7 +375,7 @@ void TrackWriter::writeRunJson(bool finished) const {
                     {"fps", run_.fps},
                     {"frames", frames()},
                     {"finished", finished},
-                    {"files", {{"track", "track.jsonl"}, {"joints3d", "joints3d.csv"}, {"poses", "poses.bvh"}}},
+                    {"files", {{"track", "track.jsonl"}, {"joints3d", "joints3d.csv"}, {"poses", "poses.bvh"}, {"trc", "poses.trc"}}},
                     {"pose", pose_names},
                     {"joints", joint_names_},
                     {"subject", {{"model", "pirouette body model, subject proportions"}, {"segments", segmentsJson(subject_)}}},

@@ -5,6 +5,7 @@
 //   joints3d.csv  frame,joint,x,y,z (m, world Z up): the format of the renderer's
 //                 groundtruth/joints3d.csv, so `pirouette eval` compares like with like
 //   poses.bvh     the tracked motion on the body model's skeleton (Y up, cm; Blender imports it)
+//   poses.trc     the joint trajectories for biomechanics tools (OpenSim's TRC, io/trc.h: m, Y up)
 //   run.json      what ran: filter, frame rate, pose and joint names, the subject's
 //                 proportions, the caller's provenance, and whether the run finished
 // and the readers of track.jsonl and joints CSV files.
@@ -19,6 +20,7 @@
 #include <nlohmann/json.hpp>
 
 #include "body/body_model.h"
+#include "core/colour_blob.h"
 #include "core/timer.h"
 
 namespace pirouette::io {
@@ -38,6 +40,10 @@ struct TrackFrame {
   int voxels = 0;
   std::vector<StageTiming> timings;  // per stage, ms
   double frame_ms = std::numeric_limits<double>::quiet_NaN();  // the whole frame, wall clock
+  // Optional: the observed blobs G the frame's fit found (tracking::FrameEstimate::observed),
+  // written as "blobs" [{weight, mean, cov (xx xy xz yy yz zz), colour}] only when not empty;
+  // the viewer draws them.
+  std::vector<ColourBlob> observed;
 };
 
 // The run as run.json records it.
@@ -59,7 +65,7 @@ class TrackWriter {
   // Appends the frame to track.jsonl and joints3d.csv and flushes both. Frames must come in
   // increasing order with a pose and joints of the sizes given at construction.
   void write(const TrackFrame& frame);
-  // Writes poses.bvh and the final run.json (each atomically) and closes the files.
+  // Writes poses.bvh, poses.trc and the final run.json (each atomically) and closes the files.
   void finish();
 
   int frames() const { return static_cast<int>(poses_.size()); }
@@ -73,6 +79,7 @@ class TrackWriter {
   TrackRun run_;
   std::ofstream track_, joints_;
   std::vector<Eigen::VectorXd> poses_;
+  std::vector<std::pair<int, std::vector<Eigen::Vector3d>>> joints_by_frame_;  // for poses.trc
   int last_frame_ = -1;
   bool finished_ = false;
 };
