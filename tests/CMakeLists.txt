@@ -12,6 +12,7 @@ add_executable(pirouette_tests
   io/track_output_test.cc
   io/report_test.cc
   gpu/context_test.cc
+  motion/cmu_heldout_test.cc
   motion/mixture_test.cc
   motion/motion_model_test.cc
   motion/vlmm_test.cc

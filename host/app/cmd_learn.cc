@@ -2,8 +2,11 @@
 // `pirouette learn --eval MODEL HELDOUT…`: held-out log-loss of the VLMM against a
 // first-order Markov chain on the same clusters.
 #include <algorithm>
+#include <atomic>
 #include <cmath>
+#include <exception>
 #include <memory>
+#include <mutex>
 #include <optional>
 
 #include <fmt/format.h>
@@ -14,6 +17,7 @@
 #include "body/retarget.h"
 #include "body/take_table.h"
 #include "core/error.h"
+#include "core/parallel.h"
 #include "core/progress.h"
 #include "core/timer.h"
 #include "motion/features.h"
@@ -47,13 +51,31 @@ Eigen::MatrixXd takeFeatures(const std::string& file, const LearnCli& cli, const
   return motion::featuresFromPoses(take.subject, take.poses);
 }
 
+// The takes are independent, so they are retargeted on all cores, each take on one thread
+// (a take's frames are fitted in order, each warm-started from the last). The error of the
+// first bad file in command-line order is the one reported, whatever thread met it first.
 std::vector<Eigen::MatrixXd> allFeatures(const LearnCli& cli) {
   const body::TakeTable table = cli.fps_table.empty() ? body::TakeTable() : body::TakeTable::read(cli.fps_table);
-  std::vector<Eigen::MatrixXd> takes;
-  Progress progress("retarget", static_cast<long long>(cli.files.size()));
-  for (const auto& file : cli.files) {
-    takes.push_back(takeFeatures(file, cli, table));
-    progress.update(static_cast<long long>(takes.size()));
+  const std::size_t count = cli.files.size();
+  std::vector<Eigen::MatrixXd> takes(count);
+  std::vector<std::exception_ptr> failures(count);
+  std::atomic<std::size_t> next = 0;
+  std::mutex progress_mutex;
+  long long done = 0;
+  Progress progress("retarget", static_cast<long long>(count));
+  parallelFor(std::min<std::size_t>(cpuThreadCount(), count), [&](std::size_t, std::size_t) {
+    for (std::size_t i; (i = next++) < count;) {
+      try {
+        takes[i] = takeFeatures(cli.files[i], cli, table);
+      } catch (...) {
+        failures[i] = std::current_exception();
+      }
+      const std::lock_guard lock(progress_mutex);
+      progress.update(++done);
+    }
+  }, 1);
+  for (const auto& failure : failures) {
+    if (failure) std::rethrow_exception(failure);
   }
   return takes;
 }

@@ -3,6 +3,7 @@
 #include <filesystem>
 #include <fstream>
 #include <regex>
+#include <sstream>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -17,6 +18,9 @@ using testing::runCli;
 
 constexpr int kFrames = 60;
 constexpr int kBlackoutFirst = 30, kBlackoutEnd = 40;  // the lights go out for a third of a second
+// The jump cut: from frame kCut on, the film shows the phrase from kCutTo on (0.7 m away).
+constexpr int kCut = 30, kCutTo = 300;
+constexpr int kRecoveryFrames = 5;  // the stated bound: tracking again within this many frames
 
 class CliTrack : public ::testing::Test {
  protected:
@@ -28,7 +32,9 @@ class CliTrack : public ::testing::Test {
     for (const std::string& step :
          {"choreo training --duration 120 -o " + d + "/training.bvh", "learn -o " + d + "/model.motion " + d + "/training.bvh",
           "choreo test -o " + d + "/test.bvh",
-          "render --motion " + d + "/test.bvh -o " + d + "/seq --frames 0:" + std::to_string(kFrames) + " --background-frames 5"}) {
+          "render --motion " + d + "/test.bvh -o " + d + "/seq --frames 0:" + std::to_string(kFrames) + " --background-frames 5",
+          "render --motion " + d + "/test.bvh -o " + d + "/later --frames " + std::to_string(kCutTo) + ":" +
+              std::to_string(kCutTo + kFrames - kCut) + " --background-frames 5"}) {
       const auto result = runCli(step);
       ASSERT_EQ(result.exit_code, 0) << step << "\n" << result.err;
     }
@@ -47,6 +53,35 @@ class CliTrack : public ::testing::Test {
     std::ifstream in(out / "track.jsonl");
     for (std::string line; std::getline(in, line);) frames.push_back(nlohmann::json::parse(line));
     return frames;
+  }
+
+  // Replaces frames [at, end) of sequence `seq` (images, masks, ground truth) by frames 0.. of
+  // `source`, filmed by the same cameras in the same room.
+  static void splice(const std::filesystem::path& seq, const std::filesystem::path& source, int at) {
+    for (const char* folder : {"images", "groundtruth/masks"}) {
+      for (const auto& camera : std::filesystem::directory_iterator(seq / folder)) {
+        for (int f = at; f < kFrames; ++f) {
+          const auto name = cv::format("%06d.png", f), from = cv::format("%06d.png", f - at);
+          std::filesystem::copy_file(source / folder / camera.path().filename() / from, camera.path() / name,
+                                     std::filesystem::copy_options::overwrite_existing);
+        }
+      }
+    }
+    for (const char* table : {"groundtruth/joints3d.csv", "groundtruth/poses.csv"}) {
+      std::ifstream kept(seq / table), added(source / table);
+      std::ostringstream spliced;
+      std::string line;
+      std::getline(added, line);  // the header, the same in both
+      for (bool header = true; std::getline(kept, line); header = false) {
+        if (header || std::stoi(line) < at) spliced << line << '\n';
+      }
+      while (std::getline(added, line)) {
+        const std::size_t comma = line.find(',');
+        spliced << std::stoi(line) + at << line.substr(comma) << '\n';
+      }
+      kept.close();
+      std::ofstream(seq / table) << spliced.str();
+    }
   }
 
   static inline std::filesystem::path dir_;
@@ -108,6 +143,37 @@ TEST_F(CliTrack, ABlackoutIsFlaggedLostAndRecoveredFrom) {
   EXPECT_TRUE(frames[kBlackoutEnd].at("recovered").get<bool>());
   EXPECT_FALSE(frames[kBlackoutEnd].at("lost").get<bool>());
   EXPECT_NE(tracked.err.find("recovered"), std::string::npos) << tracked.err;
+}
+
+// A jump cut puts the subject 0.7 m away in another pose from one frame to the next: the
+// failure test flags it and the search finds the body again within kRecoveryFrames frames;
+// after that the error is that of ordinary tracking (the bound of the first test).
+TEST_F(CliTrack, AJumpCutIsFlaggedAndRecoveredFrom) {
+  const std::filesystem::path seq = dir_ / "cut";
+  std::filesystem::copy(dir_ / "seq", seq, std::filesystem::copy_options::recursive);
+  splice(seq, dir_ / "later", kCut);
+  const auto tracked = runCli("track " + seq.string() + " --model " + dir_.string() + "/model.motion -o " +
+                              (dir_ / "cut_out").string());
+  ASSERT_EQ(tracked.exit_code, 0) << tracked.err;
+  const auto frames = track(dir_ / "cut_out");
+  ASSERT_EQ(frames.size(), static_cast<std::size_t>(kFrames));
+  int flagged = -1, recovered = -1;
+  for (int f = kCut; f < kCut + kRecoveryFrames && recovered < 0; ++f) {
+    if (flagged < 0 && frames[f].at("lost").get<bool>()) flagged = f;
+    if (flagged >= 0 && frames[f].at("recovered").get<bool>()) recovered = f;
+  }
+  EXPECT_GE(flagged, kCut) << "the cut was not flagged within " << kRecoveryFrames << " frames";
+  EXPECT_GE(recovered, flagged) << "no recovery within " << kRecoveryFrames << " frames of the cut";
+  ASSERT_EQ(runCli("eval " + (dir_ / "cut_out").string() + " " + seq.string()).exit_code, 0);
+  std::ifstream report(dir_ / "cut_out" / "report.json");
+  const auto per_frame = nlohmann::json::parse(report).at("per_frame");
+  double sum = 0;
+  int count = 0;
+  for (std::size_t i = 0; i < per_frame.at("frame").size(); ++i) {
+    if (per_frame.at("frame")[i].get<int>() > recovered) sum += per_frame.at("max_mm")[i].get<double>(), ++count;
+  }
+  ASSERT_GT(count, 0);
+  EXPECT_LT(sum / count, 320) << "average max-joint error after the recovery";
 }
 
 // The benchmark's report holds both backends' runs with the pipeline's stages (times are not
