@@ -2,7 +2,8 @@
 // Vulkan backend and on the CPU reference in one run, for several particle counts: per stage the
 // median host milliseconds over the tracked frames (hull — image decoding, background test and
 // carve —, propagate, blob EM, evaluate, resample; the searches of frame 0 and of lost frames
-// separately), frames per second end to end and particle evaluations per second. Nothing is
+// separately), frames per second end to end, particle evaluations per second, and the Vulkan
+// dispatches and submits per frame (ordinary frames and searches apart). Nothing is
 // written but the report.
 #include <map>
 #include <memory>
@@ -57,11 +58,18 @@ nlohmann::ordered_json benchOne(const GlobalOptions& global, const BenchTrackCli
   std::map<std::string, std::vector<double>> stages;
   double total_ms = 0, evaluations = 0;
   int searches = 0;
+  // Device work per frame: ordinary frames, and the searches (frame 0, lost frames) apart.
+  std::vector<double> dispatches, submits, search_dispatches, search_submits;
   const Stopwatch watch;
   for (int frame = first; frame < end; ++frame) {
+    const gpu::DeviceWork before = session.backend().work();
     const io::TrackFrame result = session.track(frame);
+    const gpu::DeviceWork after = session.backend().work();
     for (const StageTiming& t : result.timings) stages[t.name].push_back(t.ms);
-    searches += result.frame == first || result.lost;
+    const bool search = result.frame == first || result.lost;
+    searches += search;
+    (search ? search_dispatches : dispatches).push_back(static_cast<double>(after.dispatches - before.dispatches));
+    (search ? search_submits : submits).push_back(static_cast<double>(after.submits - before.submits));
     total_ms += result.frame_ms;
     evaluations += static_cast<double>(result.particle_evaluations);
   }
@@ -72,6 +80,11 @@ nlohmann::ordered_json benchOne(const GlobalOptions& global, const BenchTrackCli
           {"frames", end - first},
           {"searches", searches},
           {"stages", stage_ms},
+          {"device_work_per_frame",
+           {{"dispatches_median", dispatches.empty() ? 0.0 : median(dispatches)},
+            {"submits_median", submits.empty() ? 0.0 : median(submits)},
+            {"search_dispatches_median", search_dispatches.empty() ? 0.0 : median(search_dispatches)},
+            {"search_submits_median", search_submits.empty() ? 0.0 : median(search_submits)}}},
           {"fps", (end - first) / seconds},
           {"frame_ms_mean", total_ms / (end - first)},
           {"particle_evals_per_s", evaluations / seconds}};
@@ -92,7 +105,10 @@ void runBenchTrack(const GlobalOptions& global, const BenchTrackCli& cli) {
           std::string line = fmt::format("{:<7} {:>5} particles  {:>5.1f} fps  {:>9.0f} evals/s ", backend, n, r["fps"].get<double>(),
                                          r["particle_evals_per_s"].get<double>());
           for (const auto& [name, stage] : r["stages"].items()) line += fmt::format(" {} {:.1f}", name, stage["median_ms"].get<double>());
-          fmt::print("{} (ms, medians; searches: {})\n", line, r["searches"].get<int>());
+          const auto& work = r["device_work_per_frame"];
+          fmt::print("{} (ms, medians; searches: {}; per frame {:.0f} dispatches in {:.0f} submits, searches {:.0f} in {:.0f})\n",
+                     line, r["searches"].get<int>(), work["dispatches_median"].get<double>(), work["submits_median"].get<double>(),
+                     work["search_dispatches_median"].get<double>(), work["search_submits_median"].get<double>());
         }
       }
       report[backend] = runs;

@@ -48,6 +48,7 @@ class TrackSession {
   std::vector<std::string> jointNames() const;
   io::TrackRun run() const { return run_; }
   std::string backendName() const { return carver_->name(); }
+  const gpu::Backend& backend() const { return backend_; }
 
  private:
   io::Sequence sequence_;

@@ -44,4 +44,6 @@ std::string Backend::describe() const {
   return fmt::format("cpu: reference, {} threads", cpuThreadCount());
 }
 
+DeviceWork Backend::work() const { return context_ ? context_->work() : DeviceWork{}; }
+
 }  // namespace pirouette::gpu

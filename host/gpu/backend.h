@@ -1,6 +1,7 @@
 #pragma once
 // The choice between the Vulkan passes and their CPU references (`--backend`), made once per
 // run. Does not include Vulkan: code outside gpu/ and pipelines/ only sees this.
+#include <cstdint>
 #include <memory>
 #include <string>
 #include <string_view>
@@ -12,6 +13,13 @@ namespace pirouette::gpu {
 class Context;
 
 enum class BackendKind { kAuto, kCpu, kVulkan };
+
+// Device work recorded and submitted so far (all zero on the CPU backend): what `bench track`
+// reports per frame, since every dispatch beyond the first of a submission should be a reason.
+struct DeviceWork {
+  std::uint64_t dispatches = 0;  // direct and indirect
+  std::uint64_t submits = 0;
+};
 
 BackendKind parseBackendKind(std::string_view text);  // "auto" | "cpu" | "vulkan"; throws Error
 std::string_view toString(BackendKind kind);
@@ -30,6 +38,7 @@ class Backend {
   const std::shared_ptr<Context>& context() const;
   // "vulkan: llvmpipe (LLVM 15.0.6, 256 bits)" or "cpu: reference, 2 threads".
   std::string describe() const;
+  DeviceWork work() const;
 
  private:
   explicit Backend(std::shared_ptr<Context> context) : context_(std::move(context)) {}

@@ -70,13 +70,17 @@ void CommandBatch::bind(const ComputePipeline& pipeline, std::span<const std::by
 void CommandBatch::dispatch(const ComputePipeline& pipeline, std::span<const std::byte> push_constants,
                             uint32_t groups_x, uint32_t groups_y, uint32_t groups_z) {
   bind(pipeline, push_constants);
-  if (groups_x > 0 && groups_y > 0 && groups_z > 0) commands_.dispatch(groups_x, groups_y, groups_z);
+  if (groups_x > 0 && groups_y > 0 && groups_z > 0) {
+    commands_.dispatch(groups_x, groups_y, groups_z);
+    context_.countDispatch();
+  }
 }
 
 void CommandBatch::dispatchIndirect(const ComputePipeline& pipeline, std::span<const std::byte> push_constants,
                                     const Buffer& indirect, vk::DeviceSize offset) {
   bind(pipeline, push_constants);
   commands_.dispatchIndirect(indirect.handle(), offset);
+  context_.countDispatch();
 }
 
 void CommandBatch::barrier() {
@@ -97,6 +101,7 @@ void CommandBatch::submitAndWait() {
   recording_ = false;
   const vk::CommandBuffer buffer = *commands_;
   context_.queue().submit(vk::SubmitInfo({}, {}, buffer), *fence_);
+  context_.countSubmit();
   const auto result = context_.device().waitForFences(*fence_, VK_TRUE, std::numeric_limits<uint64_t>::max());
   if (result != vk::Result::eSuccess) throw Error("vulkan: waiting for the fence failed: " + vk::to_string(result));
   context_.device().resetFences(*fence_);

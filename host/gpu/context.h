@@ -8,6 +8,7 @@
 
 #include <vulkan/vulkan_raii.hpp>
 
+#include "gpu/backend.h"
 #include "gpu/devices.h"
 #include "gpu/instance.h"
 
@@ -34,6 +35,11 @@ class Context {
   uint32_t memoryType(uint32_t type_bits, vk::MemoryPropertyFlags required,
                       vk::MemoryPropertyFlags preferred) const;
 
+  // Counted by CommandBatch; atomics, as passes on other threads may share the context.
+  void countDispatch() const { ++dispatches_; }
+  void countSubmit() const { ++submits_; }
+  DeviceWork work() const { return {dispatches_.load(), submits_.load()}; }
+
   bool validationEnabled() const { return validation_; }
   // Validation errors reported since creation (or the last takeValidationMessages()).
   std::size_t validationErrorCount() const { return validation_errors_; }
@@ -48,6 +54,7 @@ class Context {
 
   bool validation_ = false;
   std::atomic<std::size_t> validation_errors_ = 0;
+  mutable std::atomic<std::uint64_t> dispatches_ = 0, submits_ = 0;
   std::mutex messages_mutex_;
   std::vector<std::string> messages_;
 
