@@ -15,6 +15,7 @@ add_executable(pirouette_tests
   io/pose_stream_test.cc
   io/report_test.cc
   gpu/context_test.cc
+  motion/cmu_heldout_test.cc
   motion/mixture_test.cc
   motion/motion_model_test.cc
   motion/vlmm_test.cc

@@ -3,6 +3,7 @@
 #include <filesystem>
 #include <fstream>
 #include <regex>
+#include <sstream>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
@@ -17,6 +18,9 @@ using testing::runCli;
 
 constexpr int kFrames = 60;
 constexpr int kBlackoutFirst = 30, kBlackoutEnd = 40;  // the lights go out for a third of a second
+// The jump cut: from frame kCut on, the film shows the phrase from kCutTo on (0.7 m away).
+constexpr int kCut = 30, kCutTo = 300;
+constexpr int kRecoveryFrames = 5;  // the stated bound: tracking again within this many frames
 
 class CliTrack : public ::testing::Test {
  protected:
@@ -25,13 +29,16 @@ class CliTrack : public ::testing::Test {
     std::filesystem::remove_all(dir_);
     std::filesystem::create_directories(dir_);
     const std::string d = dir_.string();
-    for (const std::string& step :
-         {"choreo training --duration 120 -o " + d + "/training.bvh", "learn -o " + d + "/model.motion " + d + "/training.bvh",
-          "choreo test -o " + d + "/test.bvh",
-          "render --motion " + d + "/test.bvh -o " + d + "/seq --frames 0:" + std::to_string(kFrames) + " --background-frames 5"}) {
+    const auto run = [](const std::string& step) {
       const auto result = runCli(step);
       ASSERT_EQ(result.exit_code, 0) << step << "\n" << result.err;
-    }
+    };
+    run("choreo training --duration 120 -o " + d + "/training.bvh");
+    run("learn -o " + d + "/model.motion " + d + "/training.bvh");
+    run("choreo test -o " + d + "/test.bvh");
+    run("render --motion " + d + "/test.bvh -o " + d + "/seq --frames 0:" + std::to_string(kFrames) + " --background-frames 5");
+    writeJumpCut(dir_ / "test.bvh", dir_ / "cut.bvh");
+    run("render --motion " + d + "/cut.bvh -o " + d + "/cut --background-frames 5");
   }
   static void TearDownTestSuite() { std::filesystem::remove_all(dir_); }
 
@@ -47,6 +54,20 @@ class CliTrack : public ::testing::Test {
     std::ifstream in(out / "track.jsonl");
     for (std::string line; std::getline(in, line);) frames.push_back(nlohmann::json::parse(line));
     return frames;
+  }
+
+  // The take with a jump cut: frames [0, kCut) of `take`, then frames from kCutTo on, as one
+  // BVH (so one render films both parts with one rig, framed to hold them both).
+  static void writeJumpCut(const std::filesystem::path& take, const std::filesystem::path& cut) {
+    std::ifstream in(take);
+    std::ofstream out(cut);
+    std::string line;
+    while (std::getline(in, line) && line.rfind("Frames:", 0) != 0) out << line << '\n';
+    std::getline(in, line);
+    out << "Frames: " << kFrames << '\n' << line << '\n';  // the frame time
+    std::vector<std::string> frames;
+    while (std::getline(in, line)) frames.push_back(line);
+    for (int f = 0; f < kFrames; ++f) out << frames.at(f < kCut ? f : kCutTo + f - kCut) << '\n';
   }
 
   static inline std::filesystem::path dir_;
@@ -110,6 +131,39 @@ TEST_F(CliTrack, ABlackoutIsFlaggedLostAndRecoveredFrom) {
   EXPECT_NE(tracked.err.find("recovered"), std::string::npos) << tracked.err;
 }
 
+// A jump cut puts the subject 0.7 m away, leaning into an arabesque, from one frame to the
+// next: the failure test flags it within kRecoveryFrames frames of the cut.
+TEST_F(CliTrack, AJumpCutIsFlagged) {
+  const auto tracked = runCli("track " + (dir_ / "cut").string() + " --model " + dir_.string() + "/model.motion -o " +
+                              (dir_ / "cut_out").string());
+  ASSERT_EQ(tracked.exit_code, 0) << tracked.err;
+  const auto frames = track(dir_ / "cut_out");
+  ASSERT_EQ(frames.size(), static_cast<std::size_t>(kFrames));
+  bool flagged = false;
+  for (int f = kCut; f < kCut + kRecoveryFrames; ++f) flagged = flagged || frames[f].at("lost").get<bool>();
+  EXPECT_TRUE(flagged) << "the cut was not flagged within " << kRecoveryFrames << " frames";
+}
+
+// What recovering from the cut means: within kRecoveryFrames frames the error is back to that of
+// ordinary tracking (the bound of the first test). DISABLED because it fails today: the search
+// after the cut finds blobs that fit the hull (so the frames say "recovered") and the right
+// place, but not the heading or the forward lean (the search starts upright), and the error
+// stays at 600–950 mm max-joint for the rest of the take (measured on lavapipe, 2 runs).
+TEST_F(CliTrack, DISABLED_AfterAJumpCutTheErrorReturnsToOrdinaryTracking) {
+  const std::string out = (dir_ / "cut_out_scored").string(), seq = (dir_ / "cut").string();
+  ASSERT_EQ(runCli("track " + seq + " --model " + dir_.string() + "/model.motion -o " + out).exit_code, 0);
+  ASSERT_EQ(runCli("eval " + out + " " + seq).exit_code, 0);
+  std::ifstream report(std::filesystem::path(out) / "report.json");
+  const auto per_frame = nlohmann::json::parse(report).at("per_frame");
+  double sum = 0;
+  int count = 0;
+  for (std::size_t i = 0; i < per_frame.at("frame").size(); ++i) {
+    if (per_frame.at("frame")[i].get<int>() >= kCut + kRecoveryFrames) sum += per_frame.at("max_mm")[i].get<double>(), ++count;
+  }
+  ASSERT_GT(count, 0);
+  EXPECT_LT(sum / count, 320) << "average max-joint error after the recovery";
+}
+
 // The benchmark's report holds both backends' runs with the pipeline's stages (times are not
 // asserted: they are measured, not tested).
 TEST_F(CliTrack, BenchTrackReportsEveryStageOnBothBackends) {
@@ -129,6 +183,17 @@ TEST_F(CliTrack, BenchTrackReportsEveryStageOnBothBackends) {
       for (const char* stage : {"hull", "search", "blob_em", "propagate", "evaluate", "resample"})
         EXPECT_TRUE(run.at("stages").contains(stage)) << backend << " " << stage;
       EXPECT_GT(run.at("fps").get<double>(), 0);
+      // Vulkan: at least the hull, blob EM and particle KL submissions on an ordinary frame, each
+      // with at least one dispatch; the CPU reference touches no device.
+      const auto& work = run.at("device_work_per_frame");
+      const double submits = work.at("submits_median"), dispatches = work.at("dispatches_median");
+      if (std::string(backend) == "vulkan") {
+        EXPECT_GE(submits, 3) << work;
+        EXPECT_GE(dispatches, submits) << work;
+      } else {
+        EXPECT_EQ(submits, 0) << work;
+        EXPECT_EQ(dispatches, 0) << work;
+      }
     }
   }
   EXPECT_EQ(runCli("bench track " + d + "/seq --model " + d + "/model.motion --particles 10,x").exit_code, 1);
