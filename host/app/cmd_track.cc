@@ -20,6 +20,10 @@
 #include "io/frame_sync.h"
 #include "io/live_source.h"
 #include "io/pose_stream.h"
+#ifdef PIROUETTE_HAVE_GLFW
+#include "app/viewer/window.h"
+#include "body/kinematics.h"
+#endif
 
 namespace pirouette::app {
 namespace {
@@ -40,6 +44,7 @@ struct TrackCli {
   double fps = 0;
   int queue = 2;
   int throttle_ms = 0;
+  bool view = false;
 };
 
 TrackSessionOptions sessionOptions(const GlobalOptions& global, const TrackCli& cli) {
@@ -62,11 +67,48 @@ std::string summaryLine(const TrackCli& cli, int particles, const TrackSummary& 
                      summary.backend);
 }
 
+// --view: the viewer's window fed one frame at a time as the frames are tracked — the cameras
+// with the tracked skeleton and the model blobs, the 3-D view of the frame's hull with the
+// observed blobs, the timeline of tracked and lost frames. Closing the window ends the run
+// (every file written, as at the end of the frames).
+FrameHook viewerHook(TrackSession& session, int frames, const std::string& title) {
+#ifdef PIROUETTE_HAVE_GLFW
+  if (!viewer::displayNamed())
+    throw Error("--view: no display to open the window on (DISPLAY or WAYLAND_DISPLAY); `pirouette view` draws "
+                "snapshots of a finished run without one");
+  auto view = std::make_shared<viewer::Viewer>(
+      viewer::makeSceneInfo(session.calibration().cameras, session.jointNames(), session.tracker().subject(),
+                            session.observation().volume, frames, session.run().fps, title),
+      cv::Size(1280, 720), "pirouette track " + title);
+  auto timeline = std::make_shared<viewer::Timeline>();
+  return [&session, view, timeline](const io::TrackFrame& result, const std::vector<cv::Mat>& images) {
+    viewer::FrameData data;
+    data.frame = result.frame;
+    data.images = images;
+    data.tracked = result.joints;
+    data.blobs = session.tracker().appearance().place(body::forwardKinematics(session.tracker().subject(), result.pose));
+    data.observed = result.observed;
+    data.voxels = session.voxels().positions;
+    data.voxel_colours = session.voxels().colours;
+    data.voxel_size = session.observation().grid.voxel;
+    data.status = result.lost ? (result.recovered ? "lost, recovered" : "LOST") : "";
+    timeline->tracked_frames.push_back(result.frame);
+    if (result.lost) timeline->lost_frames.push_back(result.frame);
+    return !view->show(data, *timeline).quit;
+  };
+#else
+  (void)session, (void)frames, (void)title;
+  throw Error("--view: this build has no window (GLFW was not found when it was configured: apt-get install libglfw3-dev)");
+#endif
+}
+
 void runTrack(const GlobalOptions& global, const TrackCli& cli) {
   io::checkOutputFolder(cli.output, cli.force);
   const TrackSessionOptions options = sessionOptions(global, cli);
   TrackSession session(global, options);
-  const TrackSummary summary = trackInto(session, cli.frames, cli.output, cli.force);
+  const std::string title = fs::path(cli.sequence).filename().string();
+  const FrameHook hook = cli.view ? viewerHook(session, session.sequence().frameCount(), title) : FrameHook();
+  const TrackSummary summary = trackInto(session, cli.frames, cli.output, cli.force, hook);
   fmt::print("{}\n", summaryLine(cli, options.tracker.particles, summary));
 }
 
@@ -132,7 +174,9 @@ void runLive(const GlobalOptions& global, const TrackCli& cli) {
                      static_cast<std::size_t>(cli.queue), devices || cli.realtime);
   std::signal(SIGINT, requestStop);
   std::signal(SIGTERM, requestStop);
-  LiveTrackOptions live{cli.output, cli.force, liveProvenance(cli), stream.get(), cli.throttle_ms, &g_stop};
+  LiveTrackOptions live{cli.output, cli.force, liveProvenance(cli), stream.get(), cli.throttle_ms, &g_stop, {}};
+  // A live run has no known length: the timeline spans its first minute.
+  if (cli.view) live.hook = viewerHook(session, 1800, "live");
   LiveSummary summary;
   {
     io::LiveCapture capture(sources, sync, {cli.realtime, cli.fps});
@@ -194,6 +238,7 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
   track->add_option("--stream", cli->stream, "With --live: the track.jsonl lines also to - (stdout) or tcp://127.0.0.1:PORT");
+  track->add_flag("--view", cli->view, "Watch the tracking in the viewer's window (pirouette view); closing it ends the run");
   // Tests only: a slower tracker, to make frame sets drop.
   track->add_option("--throttle-ms", cli->throttle_ms)->check(CLI::NonNegativeNumber)->group("");
   track->callback([cli, &global, track] {

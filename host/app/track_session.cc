@@ -139,13 +139,15 @@ io::TrackFrame TrackSession::estimate(int frame, const carve::CarveResult& hull,
   out.effective_particles = estimate.effective_particles;
   out.particle_evaluations = estimate.evaluations;
   out.voxels = estimate.voxels;
+  out.observed = estimate.observed;
   out.timings.push_back({"hull", hull_ms});
   for (const StageTiming& t : estimate.timings) out.timings.push_back(t);
   out.frame_ms = hull_ms + watch.seconds() * 1e3;
   return out;
 }
 
-TrackSummary trackInto(TrackSession& session, const std::string& frames, const std::filesystem::path& out, bool force) {
+TrackSummary trackInto(TrackSession& session, const std::string& frames, const std::filesystem::path& out, bool force,
+                       const FrameHook& hook) {
   const auto [first, end] = frameRange(frames, session.sequence().frameCount());
   io::TrackWriter writer(out, session.tracker().subject(), session.jointNames(), session.run(), force);
   Progress progress(fmt::format("track ({})", session.run().filter), end - first);
@@ -158,11 +160,17 @@ TrackSummary trackInto(TrackSession& session, const std::string& frames, const s
     summary.lost += result.lost;
     summary.recoveries += result.recovered;
     evaluations += result.particle_evaluations;
+    ++summary.frames;
     progress.update(frame - first + 1);
+    if (hook) {
+      std::vector<cv::Mat> images;
+      for (std::size_t c = 0; c < session.sequence().cameras().size(); ++c)
+        images.push_back(session.sequence().image(static_cast<int>(c), frame));
+      if (!hook(result, images)) break;
+    }
   }
   writer.finish();
   session.tracker().appearance().save(out / "appearance.txt", session.tracker().subject());
-  summary.frames = end - first;
   summary.particle_evals = static_cast<double>(evaluations) / summary.frames;
   summary.fps = summary.frames / watch.seconds();
   summary.backend = session.backendName();
@@ -185,8 +193,6 @@ LiveSummary trackLiveInto(TrackSession& session, io::FrameSync& sync, const Live
   io::TrackRun run = session.run();
   run.provenance.update(options.provenance);
   io::TrackWriter writer(options.out, session.tracker().subject(), session.jointNames(), run, options.force);
-  std::optional<io::NewLines> lines;
-  if (options.stream) lines.emplace(options.out / "track.jsonl");
   const Stopwatch watch;
   LiveSummary summary;
   long long evaluations = 0;
@@ -200,14 +206,14 @@ LiveSummary trackLiveInto(TrackSession& session, io::FrameSync& sync, const Live
     }
     const io::TrackFrame result = session.track(static_cast<int>(set->index), set->images);
     if (options.throttle_ms > 0) std::this_thread::sleep_for(std::chrono::milliseconds(options.throttle_ms));
-    writer.write(result);
-    if (lines)
-      for (const std::string& line : lines->next()) options.stream->send(line);
+    const std::string line = writer.write(result);
+    if (options.stream) options.stream->send(line);
     latencies.push_back(std::chrono::duration<double, std::milli>(io::LiveClock::now() - set->grabbed).count());
     summary.lost += result.lost;
     summary.recoveries += result.recovered;
     evaluations += result.particle_evaluations;
     ++summary.frames;
+    if (options.hook && !options.hook(result, set->images)) break;
   }
   summary.ended = options.stop->load() ? "interrupted" : sync.endReason();
   writer.finish();

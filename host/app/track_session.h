@@ -4,6 +4,7 @@
 // the backend's three passes (carve, blob EM, particle KL), the subject's body model, the motion
 // and appearance models, and the tracker.
 #include <atomic>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -67,6 +68,9 @@ class TrackSession {
   io::TrackRun run() const { return run_; }
   std::string backendName() const { return carver_->name(); }
   const gpu::Backend& backend() const { return backend_; }
+  const io::Calibration& calibration() const { return calibration_; }
+  const carve::Observation& observation() const { return observation_; }
+  const tracking::Voxels& voxels() const { return voxels_; }  // the last tracked frame's hull
 
  private:
   io::TrackFrame estimate(int frame, const carve::CarveResult& hull, Stopwatch& watch);
@@ -85,6 +89,10 @@ class TrackSession {
   io::TrackRun run_;
 };
 
+// Called after every tracked frame with the images it was tracked on (BGR, one per camera);
+// returns false to end the run there (e.g. the viewer's window was closed).
+using FrameHook = std::function<bool(const io::TrackFrame& result, const std::vector<cv::Mat>& images)>;
+
 struct TrackSummary {
   int frames = 0, lost = 0, recoveries = 0;
   double particle_evals = 0;  // per frame
@@ -94,7 +102,8 @@ struct TrackSummary {
 
 // Tracks frames [first, end) of the session's sequence into `out` (io::TrackWriter), with a
 // progress line, and saves the learned appearance model beside the track.
-TrackSummary trackInto(TrackSession& session, const std::string& frames, const std::filesystem::path& out, bool force);
+TrackSummary trackInto(TrackSession& session, const std::string& frames, const std::filesystem::path& out, bool force,
+                       const FrameHook& hook = {});
 
 struct LiveTrackOptions {
   std::filesystem::path out;
@@ -103,6 +112,7 @@ struct LiveTrackOptions {
   io::PoseStream* stream = nullptr;  // every track.jsonl line also goes here
   int throttle_ms = 0;               // a slower tracker, to test dropping
   const std::atomic<bool>* stop = nullptr;  // set (by a signal handler) to end the run
+  FrameHook hook;                           // optional
 };
 
 struct LiveSummary : TrackSummary {

@@ -150,20 +150,4 @@ std::unique_ptr<PoseStream> PoseStream::open(const std::string& target) {
   throw Error(fmt::format("stream '{}': expected - (stdout) or tcp://127.0.0.1:PORT", target));
 }
 
-NewLines::NewLines(const std::filesystem::path& path) : in_(path, std::ios::binary) {
-  if (!in_) throw Error(fmt::format("{}: cannot read", path.string()));
-}
-
-std::vector<std::string> NewLines::next() {
-  in_.clear();  // past the end last time; the file has grown since
-  char buffer[1 << 16];
-  while (in_.read(buffer, sizeof buffer) || in_.gcount() > 0) partial_.append(buffer, static_cast<std::size_t>(in_.gcount()));
-  std::vector<std::string> lines;
-  std::size_t start = 0;
-  for (std::size_t end; (end = partial_.find('\n', start)) != std::string::npos; start = end + 1)
-    lines.push_back(partial_.substr(start, end - start));
-  partial_.erase(0, start);
-  return lines;
-}
-
 }  // namespace pirouette::io

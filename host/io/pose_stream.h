@@ -2,8 +2,6 @@
 // Poses out while a live run goes on: the lines of track.jsonl, as they are written, on stdout
 // or to every client of a local TCP server. A consumer never holds the tracker up: a client
 // that goes away or cannot keep up is dropped (said once), and the run goes on.
-#include <filesystem>
-#include <fstream>
 #include <memory>
 #include <string>
 #include <vector>
@@ -21,18 +19,6 @@ class PoseStream {
 
   virtual void send(const std::string& line) = 0;  // one line, without its '\n'
   virtual std::string describe() const = 0;
-};
-
-// The complete lines appended to a text file since the last call: the stream sends what
-// track.jsonl holds, byte for byte.
-class NewLines {
- public:
-  explicit NewLines(const std::filesystem::path& path);
-  std::vector<std::string> next();
-
- private:
-  std::ifstream in_;
-  std::string partial_;
 };
 
 }  // namespace pirouette::io

@@ -335,7 +335,7 @@ TrackWriter::TrackWriter(const fs::path& out, body::BodyModel subject, std::vect
   joints_ << kJointsHeader << '\n' << std::flush;
 }
 
-void TrackWriter::write(const TrackFrame& frame) {
+std::string TrackWriter::write(const TrackFrame& frame) {
   if (finished_) throw Error("track output: write after finish");
   if (frame.frame <= last_frame_) throw Error(fmt::format("track output: frame {} after frame {}", frame.frame, last_frame_));
   if (frame.pose.size() != subject_.poseSize() || !frame.pose.allFinite())
@@ -345,12 +345,14 @@ void TrackWriter::write(const TrackFrame& frame) {
     throw Error(fmt::format("track output: frame {}: expected {} finite joints", frame.frame, joint_names_.size()));
   // Both files are flushed per frame: whoever tails them sees whole frames, and a run that
   // dies keeps every frame it finished.
-  track_ << frameJson(frame, joint_names_).dump() << '\n' << std::flush;
+  std::string line = frameJson(frame, joint_names_).dump();
+  track_ << line << '\n' << std::flush;
   joints_ << jointRows(frame.frame, joint_names_, frame.joints) << std::flush;
   if (!track_ || !joints_) throw Error(fmt::format("{}: cannot write", out_.string()));
   poses_.push_back(frame.pose);
   joints_by_frame_.emplace_back(frame.frame, frame.joints);
   last_frame_ = frame.frame;
+  return line;
 }
 
 void TrackWriter::finish() {

@@ -62,9 +62,10 @@ class TrackWriter {
   TrackWriter(const std::filesystem::path& out, body::BodyModel subject, std::vector<std::string> joint_names, TrackRun run,
               bool force = false);
 
-  // Appends the frame to track.jsonl and joints3d.csv and flushes both. Frames must come in
-  // increasing order with a pose and joints of the sizes given at construction.
-  void write(const TrackFrame& frame);
+  // Appends the frame to track.jsonl and joints3d.csv and flushes both, and returns the
+  // track.jsonl line written (without its newline: what a pose stream sends). Frames must come
+  // in increasing order with a pose and joints of the sizes given at construction.
+  std::string write(const TrackFrame& frame);
   // Writes poses.bvh, poses.trc and the final run.json (each atomically) and closes the files.
   void finish();
 

@@ -164,6 +164,24 @@ TEST_F(CliTrack, DISABLED_AfterAJumpCutTheErrorReturnsToOrdinaryTracking) {
   EXPECT_LT(sum / count, 320) << "average max-joint error after the recovery";
 }
 
+// --view shows the frames in the viewer's window as they are tracked (under Xvfb here) and
+// changes nothing in what is tracked; without a display it says so before writing anything.
+TEST_F(CliTrack, ViewWatchesTheTrackingWithoutChangingIt) {
+  const std::string d = dir_.string(), args = "track " + d + "/seq --model " + d + "/model.motion --frames 0:6 --particles 100 -o ";
+  const auto blind = runCli(args + d + "/view_none --view", "-u DISPLAY -u WAYLAND_DISPLAY");
+  EXPECT_EQ(blind.exit_code, 1);
+  EXPECT_NE(blind.err.find("display"), std::string::npos) << blind.err;
+  EXPECT_FALSE(std::filesystem::exists(dir_ / "view_none" / "track.jsonl"));
+  if (std::system("command -v xvfb-run >/dev/null 2>&1") != 0) GTEST_SKIP() << "xvfb-run is not installed (Debian: xvfb, xauth)";
+  const auto viewed = runCli(args + d + "/viewed --view", "xvfb-run -a -s '-screen 0 1280x1024x24'");
+  ASSERT_EQ(viewed.exit_code, 0) << viewed.err;
+  ASSERT_EQ(runCli(args + d + "/plain").exit_code, 0);
+  const auto with_view = track(dir_ / "viewed"), without = track(dir_ / "plain");
+  ASSERT_EQ(with_view.size(), 6u);
+  ASSERT_EQ(with_view.size(), without.size());
+  for (std::size_t f = 0; f < without.size(); ++f) EXPECT_EQ(with_view[f].at("pose"), without[f].at("pose")) << "frame " << f;
+}
+
 // The benchmark's report holds both backends' runs with the pipeline's stages (times are not
 // asserted: they are measured, not tested).
 TEST_F(CliTrack, BenchTrackReportsEveryStageOnBothBackends) {

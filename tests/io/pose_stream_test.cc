@@ -76,17 +76,5 @@ TEST(PoseStream, BadTargetsAreClearErrors) {
   EXPECT_THROW(PoseStream::open(taken->describe()), Error);  // the port is in use
 }
 
-TEST(NewLines, GivesTheCompleteLinesAppendedSinceTheLastCall) {
-  const auto path = std::filesystem::temp_directory_path() / ("pirouette_newlines_" + std::to_string(::getpid()));
-  std::ofstream out(path);
-  NewLines lines(path);
-  EXPECT_TRUE(lines.next().empty());
-  out << "a\nb\nhal" << std::flush;
-  EXPECT_EQ(lines.next(), (std::vector<std::string>{"a", "b"}));
-  out << "f\n" << std::flush;
-  EXPECT_EQ(lines.next(), (std::vector<std::string>{"half"}));
-  std::filesystem::remove(path);
-}
-
 }  // namespace
 }  // namespace pirouette::io
