@@ -34,6 +34,7 @@ struct LearnCli {
   int max_memory = 5;
   int start = 10;
   int clusters = 64;
+  int patience = motion::LearnOptions().patience;
   std::string covariance = "pca:12";
   std::string fps_table;
 };
@@ -83,6 +84,7 @@ std::vector<Eigen::MatrixXd> allFeatures(const LearnCli& cli) {
 motion::LearnOptions learnOptions(const LearnCli& cli) {
   motion::LearnOptions options;
   options.max_clusters = cli.clusters;
+  options.patience = cli.patience;
   options.vlmm.max_memory = cli.max_memory;
   if (cli.covariance == "full") {
     options.covariance = motion::CovarianceChoice::kFull;
@@ -128,6 +130,7 @@ void runLearn(const GlobalOptions& global, const LearnCli& cli) {
                       {"frames", std::to_string(frames)},
                       {"covariance", cli.covariance},
                       {"max_clusters", std::to_string(cli.clusters)},
+                      {"patience", std::to_string(cli.patience)},
                       {"max_memory", std::to_string(cli.max_memory)},
                       {"vlmm_backoff", fmt::format("{:g}", model.vlmm_backoff)},
                       {"markov_backoff", fmt::format("{:g}", model.markov_backoff)},
@@ -195,6 +198,10 @@ void addLearnCommand(CLI::App& app, const GlobalOptions& options) {
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   learn->add_option("--clusters", cli->clusters, "k_max of Figueiredo-Jain")->check(CLI::Range(1, 4096))->capture_default_str();
+  learn->add_option("--patience", cli->patience,
+                    "Stop counting clusters down after this many counts worse than the best (0: down to one, as Figueiredo-Jain)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   learn->add_option("--covariance", cli->covariance, "full, diag or pca:K (full in K principal components)")->capture_default_str();
   learn->add_option("--fps-table", cli->fps_table, "CSV with file, recorded_fps, first_usable_frame columns")
       ->check(CLI::ExistingFile);

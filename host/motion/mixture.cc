@@ -39,6 +39,7 @@ class FigueiredoJain {
   Mixture run() {
     Mixture best;
     best.message_length = std::numeric_limits<double>::infinity();
+    int worse_in_a_row = 0;
     while (alive() >= options_.min_components) {
       double previous = std::numeric_limits<double>::infinity();
       for (int sweep = 0; sweep < options_.max_sweeps; ++sweep) {
@@ -57,7 +58,12 @@ class FigueiredoJain {
       if (alive() == 0) break;
       const double length = messageLength();
       if (options_.progress) options_.progress(alive(), length);
-      if (length < best.message_length) best = snapshot(length);
+      if (length < best.message_length) {
+        best = snapshot(length);
+        worse_in_a_row = 0;
+      } else if (options_.patience > 0 && ++worse_in_a_row >= options_.patience) {
+        break;
+      }
       if (alive() <= options_.min_components) break;
       annihilate(weakest());
     }

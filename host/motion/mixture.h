@@ -22,6 +22,11 @@ struct MixtureOptions {
   // spurious small component was still dying (~0.2 nats a sweep on 3200 samples) and kept it.
   double tolerance = 1e-6;
   int max_sweeps = 500;      // per number of components
+  // 0: count down to min_components, as Figueiredo & Jain do. P > 0: stop counting down once P
+  // component counts in a row have had a longer message than the best so far. On motion
+  // capture the length rises at every step below its minimum, and the counts below it were
+  // 93% of the learning time (CMU train/: best at 45 of 45 components, 2665 sweeps in all).
+  int patience = 0;
   // Added to every covariance diagonal, as a fraction of the data's mean variance: keeps
   // components on near-degenerate data (duplicates, a constant dimension) invertible.
   double regularization = 1e-3;

@@ -40,6 +40,7 @@ Eigen::MatrixXd stack(const std::vector<Eigen::MatrixXd>& takes, int dims) {
 std::vector<Cluster> learnClusters(const Eigen::MatrixXd& data, const LearnOptions& options) {
   MixtureOptions mixture_options;
   mixture_options.max_components = options.max_clusters;
+  mixture_options.patience = options.patience;
   mixture_options.seed = options.seed;
   mixture_options.progress = options.progress;
   std::vector<Cluster> clusters;

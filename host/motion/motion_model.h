@@ -50,6 +50,8 @@ enum class CovarianceChoice { kFull, kDiagonal, kPca };
 
 struct LearnOptions {
   int max_clusters = 64;
+  // Figueiredo–Jain stops counting clusters down this many counts past the best (MixtureOptions::patience; 0: down to 1).
+  int patience = 10;
   CovarianceChoice covariance = CovarianceChoice::kPca;
   int pca_dims = 12;  // kPca: full covariance in this many principal components + isotropic rest
   VlmmOptions vlmm;

@@ -104,6 +104,27 @@ TEST(FigueiredoJain, DiagonalCovariancesRecoverAnAxisAlignedMixture) {
   expectRecovered(truth, mixture, covarianceFloor(data), 0.25, 0.04);
 }
 
+// Stopping the count-down a few counts past the best keeps the best: the same mixture as the
+// whole descent to k_min on data whose message length has one minimum.
+TEST(FigueiredoJain, PatienceStopsPastTheBestAndKeepsIt) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const Truth truth = randomTruth(rng, 5, 3, 8.0);
+  const Eigen::MatrixXd data = sample(truth, 4000, rng);
+  MixtureOptions options;
+  options.max_components = 20;
+  options.seed = seed;
+  int counted_down_full = 0, counted_down_patient = 0;
+  options.progress = [&](int, double) { ++counted_down_full; };
+  const Mixture full = fitFigueiredoJain(data, options);
+  options.patience = 3;
+  options.progress = [&](int, double) { ++counted_down_patient; };
+  const Mixture patient = fitFigueiredoJain(data, options);
+  EXPECT_EQ(patient.components.size(), full.components.size());
+  EXPECT_DOUBLE_EQ(patient.message_length, full.message_length);
+  EXPECT_LT(counted_down_patient, counted_down_full);
+}
+
 TEST(FigueiredoJain, OverlappingComponentsAreMergedNotSplit) {
   // Two components one σ apart are, at this sample size, better described as one by MML.
   Rng rng(3);
