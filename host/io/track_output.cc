@@ -349,6 +349,9 @@ std::string TrackWriter::write(const TrackFrame& frame) {
   track_ << line << '\n' << std::flush;
   joints_ << jointRows(frame.frame, joint_names_, frame.joints) << std::flush;
   if (!track_ || !joints_) throw Error(fmt::format("{}: cannot write", out_.string()));
+  // Frames never tracked (frame sets a live run dropped) hold the last pose, so poses.bvh keeps
+  // the sequence's time axis.
+  if (!poses_.empty()) poses_.insert(poses_.end(), static_cast<std::size_t>(frame.frame - last_frame_ - 1), poses_.back());
   poses_.push_back(frame.pose);
   joints_by_frame_.emplace_back(frame.frame, frame.joints);
   last_frame_ = frame.frame;

@@ -4,7 +4,8 @@
 //                 line so a live user can `tail -f` it
 //   joints3d.csv  frame,joint,x,y,z (m, world Z up): the format of the renderer's
 //                 groundtruth/joints3d.csv, so `pirouette eval` compares like with like
-//   poses.bvh     the tracked motion on the body model's skeleton (Y up, cm; Blender imports it)
+//   poses.bvh     the tracked motion on the body model's skeleton (Y up, cm; Blender imports it), one
+//                 BVH frame per frame from the first tracked (frames never tracked hold the last pose)
 //   poses.trc     the joint trajectories for biomechanics tools (OpenSim's TRC, io/trc.h: m, Y up)
 //   run.json      what ran: filter, frame rate, pose and joint names, the subject's
 //                 proportions, the caller's provenance, and whether the run finished
@@ -69,7 +70,7 @@ class TrackWriter {
   // Writes poses.bvh, poses.trc and the final run.json (each atomically) and closes the files.
   void finish();
 
-  int frames() const { return static_cast<int>(poses_.size()); }
+  int frames() const { return static_cast<int>(joints_by_frame_.size()); }  // frames written
 
  private:
   void writeRunJson(bool finished) const;

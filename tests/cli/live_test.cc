@@ -233,6 +233,11 @@ TEST_F(CliLive, DropsStaleFrameSetsWhenTheTrackerIsSlowerThanRealTime) {
   // The last set tracked is the last set dropped or not; every one before it is one or the other.
   EXPECT_EQ(live.back().at("frame").get<int>() + 1, static_cast<int>(live.size() + dropped)) << run.out;
   EXPECT_LT(live.size(), static_cast<std::size_t>(kFrames));
+  // poses.bvh holds the last pose over the dropped sets: one BVH frame per set from the first tracked.
+  const std::string bvh = readTextFile(dir_ / "live_drops" / "poses.bvh");
+  const std::size_t at = bvh.find("Frames:");
+  ASSERT_NE(at, std::string::npos);
+  EXPECT_EQ(std::stoi(bvh.substr(at + 7)), live.back().at("frame").get<int>() - live.front().at("frame").get<int>() + 1);
 }
 
 // Two TCP clients: one reads every line (those of track.jsonl), one hangs up after the first;

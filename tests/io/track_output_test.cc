@@ -158,6 +158,10 @@ TEST(TrackWriter, WhatIsWrittenReadsBack) {
   EXPECT_EQ(run["format"], "pirouette-track 1");
   EXPECT_EQ(run["filter"], "vlmm");
   EXPECT_EQ(run["frames"], 5);
+  // poses.bvh keeps the time axis: frame 4, never tracked, holds frame 3's pose.
+  const body::BvhMotion bvh = body::readBvh(dir.path() / "poses.bvh");
+  ASSERT_EQ(bvh.frameCount(), 6);
+  for (int c = 0; c < bvh.channel_count; ++c) EXPECT_EQ(bvh.frame(4)[c], bvh.frame(3)[c]) << "channel " << c;
   EXPECT_EQ(run["finished"], true);
   EXPECT_EQ(run["provenance"]["seed"], 42);
   EXPECT_EQ(run["joints"].get<std::vector<std::string>>(), names);
