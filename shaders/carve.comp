@@ -198,13 +198,15 @@ void storeVoxel(uint slot, uint cell, uint colour) {
 }
 
 // One window column of one camera (gl_WorkGroupID.y): its pixels classified top to bottom,
-// table entry (column, row + 1) the count of foreground pixels in rows 0..row.
+// table entry (column, row + 1) the count of foreground pixels in rows 0..row, entry (column, 0)
+// zero.
 void classifyColumn() {
   const CarveCamera camera = cameras[gl_WorkGroupID.y];
   const uint column = gl_GlobalInvocationID.x;
   if (column >= camera.window.z) return;
   const uint stride = camera.window.z;
   uint pixel = camera.image.x + camera.window.y * camera.image.y + camera.window.x + column;
+  counts[camera.image.w + column] = 0u;  // row 0 (the tables move when the grid does)
   uint entry = camera.image.w + stride + column;
   uint count = 0u;
   for (uint row = 0u; row < camera.window.w; ++row) {

@@ -26,6 +26,7 @@ namespace {
 
 struct BenchTrackCli {
   std::string sequence, model, frames = "0:20", particles = "250,1000,4000";
+  double follow = 0;
   bool json = false;
 };
 
@@ -51,6 +52,7 @@ nlohmann::ordered_json benchOne(const GlobalOptions& global, const BenchTrackCli
   TrackSessionOptions options;
   options.sequence = cli.sequence;
   options.model = cli.model;
+  options.follow = cli.follow;
   options.tracker.particles = particles;
   options.tracker.seed = global.seed;
   TrackSession session(global, options);
@@ -92,7 +94,8 @@ nlohmann::ordered_json benchOne(const GlobalOptions& global, const BenchTrackCli
 
 void runBenchTrack(const GlobalOptions& global, const BenchTrackCli& cli) {
   const std::vector<int> counts = particleCounts(cli.particles);
-  nlohmann::ordered_json report = {{"bench", "track"}, {"sequence", cli.sequence}, {"model", cli.model}, {"frames", cli.frames}};
+  nlohmann::ordered_json report = {{"bench", "track"}, {"sequence", cli.sequence}, {"model", cli.model}, {"frames", cli.frames},
+                                   {"follow_m", cli.follow}};
   for (const char* backend : {"vulkan", "cpu"}) {
     GlobalOptions options = global;
     options.backend = backend;
@@ -129,6 +132,9 @@ void addBenchTrackCommand(CLI::App& bench, const GlobalOptions& global) {
   track->add_option("--model", cli->model, "Motion model from `pirouette learn`")->required();
   track->add_option("--frames", cli->frames, "A:B frames to track")->capture_default_str();
   track->add_option("--particles", cli->particles, "Particle counts, comma-separated")->capture_default_str();
+  track->add_option("--follow", cli->follow, "Carve a box this wide (m) around the subject (0: the whole capture volume)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   track->add_flag("--json", cli->json, "One JSON object on stdout");
   track->callback([cli, &global] { runBenchTrack(global, *cli); });
 }

@@ -130,6 +130,7 @@ class BlobsRun {
         observation_(carve::observe(sequence_, cli.voxel, carve::parseForegroundSource(cli.foreground))),
         backend_(openBackend(global)),
         carver_(carve::createVoxelCarver(backend_)),
+        hull_(*carver_, sequence_.cameras(), observation_),
         fitter_(blob_em::createBlobFitter(backend_)),
         subject_(subjectOf(sequence_)),
         truth_(truthPoses(sequence_, subject_)),
@@ -172,8 +173,7 @@ class BlobsRun {
   }
 
   tracking::Voxels carve(int frame) {
-    const carve::CarveResult hull = carve::carveFrame(*carver_, sequence_, observation_, frame);
-    return voxelsOf(observation_.grid, hull);
+    return voxelsOf(observation_.grid, hull_.carveFrame(sequence_, frame));
   }
 
   int learn(int first, int end) {
@@ -241,6 +241,7 @@ class BlobsRun {
   carve::Observation observation_;
   gpu::Backend backend_;
   std::unique_ptr<carve::VoxelCarver> carver_;
+  carve::HullCarver hull_;
   std::unique_ptr<blob_em::BlobFitter> fitter_;
   body::BodyModel subject_;
   PoseTable truth_, poses_;  // truth_ first: poses_ may be a copy of it

@@ -31,6 +31,7 @@ struct HullCli {
   std::string foreground = "auto";
   double seconds = 1.0;
   bool json = false;
+  double follow = 0;  // bench: carve the box that follows the subject (found on the frame before)
 };
 
 double intersectionOverUnion(const cv::Mat& a, const cv::Mat& b) {
@@ -64,8 +65,9 @@ void runHull(const GlobalOptions& global, const HullCli& cli) {
   const carve::Observation observation = carve::observe(sequence, cli.voxel, carve::parseForegroundSource(cli.foreground));
   const gpu::Backend backend = openBackend(global);
   auto carver = carve::createVoxelCarver(backend);
+  carve::HullCarver carving(*carver, sequence.cameras(), observation);
   const Stopwatch watch;
-  const carve::CarveResult hull = carve::carveFrame(*carver, sequence, observation, cli.frame);
+  const carve::CarveResult hull = carving.carveFrame(sequence, cli.frame);
   const double ms = watch.seconds() * 1e3;
   if (hull.overflow) throw Error("the hull overflowed its buffers: use a bigger --voxel or a smaller capture volume");
   carve::writePly(cli.output, observation.grid, hull.voxels);
@@ -108,15 +110,21 @@ Timing timeCarver(carve::VoxelCarver& carver, double seconds) {
 
 void runBenchHull(const GlobalOptions& global, const HullCli& cli) {
   const io::Sequence sequence = io::Sequence::open(cli.sequence);
-  const carve::Observation observation = carve::observe(sequence, cli.voxel, carve::parseForegroundSource(cli.foreground));
+  carve::Observation observation = carve::observe(sequence, cli.voxel, carve::parseForegroundSource(cli.foreground));
+  observation.follow = cli.follow;
   carve::CarveCpu cpu;
-  carve::carveFrame(cpu, sequence, observation, cli.frame);  // packs this frame's inputs
+  carve::HullCarver carving(cpu, sequence.cameras(), observation);
+  if (cli.follow > 0 && cli.frame > 0) carving.carveFrame(sequence, cli.frame - 1);  // where the subject was
+  carving.carveFrame(sequence, cli.frame);  // packs this frame's inputs (on the box when following)
+  const Eigen::Vector3d carved = carving.lastGrid().coarse.cast<double>() * carving.lastGrid().coarseSize();
   nlohmann::json report = {{"bench", "carve"},
                            {"sequence", cli.sequence},
                            {"frame", cli.frame},
                            {"cameras", sequence.cameras().size()},
                            {"voxel_m", cli.voxel},
                            {"levels", observation.grid.levels},
+                           {"follow_m", cli.follow},
+                           {"carved_volume_m", {carved.x(), carved.y(), carved.z()}},
                            {"foreground", observation.foreground}};
   const Timing cpu_timing = timeCarver(cpu, cli.seconds);
   report["cpu"] = {{"median_ms", cpu_timing.median_ms}, {"voxels", cpu_timing.voxels}, {"runs", cpu_timing.repeats}};
@@ -140,8 +148,9 @@ void runBenchHull(const GlobalOptions& global, const HullCli& cli) {
     fmt::print("{}\n", report.dump());
     return;
   }
-  fmt::print("carve: {} cameras, {} m voxels, {} levels, frame {} ({})\n", sequence.cameras().size(), cli.voxel,
-             observation.grid.levels, cli.frame, observation.foreground);
+  fmt::print("carve: {} cameras, {} m voxels, {} levels, frame {}, {:.2f} x {:.2f} x {:.2f} m carved{} ({})\n",
+             sequence.cameras().size(), cli.voxel, observation.grid.levels, cli.frame, carved.x(), carved.y(), carved.z(),
+             cli.follow > 0 ? " (following the subject)" : "", observation.foreground);
   fmt::print("  cpu     {:>9.2f} ms per frame  {} voxels  ({} runs)\n", cpu_timing.median_ms, cpu_timing.voxels, cpu_timing.repeats);
   if (vulkan_timing) {
     fmt::print("  vulkan  {:>9.2f} ms per frame  {} voxels  ({:.2f} ms on the device, {} dispatches, {} runs)\n",
@@ -181,6 +190,10 @@ void addBenchHullCommand(CLI::App& bench, const GlobalOptions& options) {
   addCommonOptions(hull, *cli);
   hull->add_option("--seconds", cli->seconds, "Minimum measuring time per backend")->check(CLI::PositiveNumber)->capture_default_str();
   hull->add_flag("--json", cli->json, "One JSON object on stdout");
+  hull->add_option("--follow", cli->follow,
+                   "Time the box this wide (m) that follows the subject, placed from the frame before (0: the whole volume)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   hull->callback([&options, cli] { runBenchHull(options, *cli); });
 }
 

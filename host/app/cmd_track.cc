@@ -34,6 +34,7 @@ struct TrackCli {
   std::string filter = "vlmm";
   int particles = 0;  // 0: the filter's default
   double voxel = 0.02;
+  double follow = 0;
   int em_iterations = tracking::ObserverOptions().em_iterations;
   bool force = false;
   // --live
@@ -53,6 +54,7 @@ TrackSessionOptions sessionOptions(const GlobalOptions& global, const TrackCli& 
   options.model = cli.model;
   options.appearance = cli.appearance;
   options.foreground = cli.foreground;
+  options.follow = cli.follow;
   options.tracker.filter = tracking::parseFilterKind(cli.filter);
   options.tracker.particles = cli.particles > 0 ? cli.particles : defaultParticles(options.tracker.filter);
   options.tracker.observation.voxel = cli.voxel;
@@ -216,6 +218,9 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
   track->add_option("--particles", cli->particles, "Particles (default: vlmm 1000, condensation 5000, apf 1000 x 5 layers)");
   track->add_option("--frames", cli->frames, "A:B tracks frames A..B-1; A: to the end");
   track->add_option("--voxel", cli->voxel, "Visual hull voxel size (m)")->capture_default_str();
+  track->add_option("--follow", cli->follow, "Carve a box this wide (m) around the subject instead of the whole capture volume (0: the whole)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   track->add_option("--em-iterations", cli->em_iterations, "Blob EM iterations per frame")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();

@@ -77,6 +77,8 @@ TrackSession::TrackSession(const GlobalOptions& global, const TrackSessionOption
       fitter_(blob_em::createBlobFitter(backend_)),
       evaluator_(particle_kl::createParticleKl(backend_)),
       model_(motion::loadMotionModel(options.model)) {
+  observation_.follow = options.follow;
+  hull_.emplace(*carver_, calibration_.cameras, observation_);
   body::BodyModel subject = subjectOf(calibration_.folder);
   vision::AppearanceModel appearance = options.appearance.empty() ? vision::AppearanceModel::fromLayout(subject)
                                                                  : vision::AppearanceModel::load(options.appearance, subject);
@@ -108,17 +110,13 @@ const io::Sequence& TrackSession::sequence() const {
 
 io::TrackFrame TrackSession::track(int frame) {
   Stopwatch watch;
-  return estimate(frame, carve::carveFrame(*carver_, sequence(), observation_, frame), watch);
+  return estimate(frame, hull_->carveFrame(sequence(), frame), watch);
 }
 
-// carve::carveFrame on images in memory (live frames have backgrounds, never silhouettes).
+// A live frame set: its images carved in memory (live frames have backgrounds, never silhouettes).
 io::TrackFrame TrackSession::track(int frame, const std::vector<cv::Mat>& images) {
   Stopwatch watch;
-  carver_->configure(calibration_.cameras, observation_.grid, &observation_.backgrounds);
-  carve::CarveResult hull = carver_->carve(images);
-  for (std::size_t c = 0; c < images.size(); ++c)
-    if (carve::isDark(images[c], observation_.backgrounds[c])) hull.dark_cameras.push_back(calibration_.cameras[c].name);
-  return estimate(frame, hull, watch);
+  return estimate(frame, hull_->carve(images), watch);
 }
 
 io::TrackFrame TrackSession::estimate(int frame, const carve::CarveResult& hull, Stopwatch& watch) {

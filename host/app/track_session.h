@@ -30,6 +30,7 @@ struct TrackSessionOptions {
   std::string sequence, model;
   std::string appearance;  // a saved appearance model; empty: learn one from the first frames
   std::string foreground = "auto";
+  double follow = 0;  // m: carve a box this wide around the subject (carve::Observation::follow); 0: the whole volume
   tracking::TrackerOptions tracker;
 };
 
@@ -71,6 +72,7 @@ class TrackSession {
   const io::Calibration& calibration() const { return calibration_; }
   const carve::Observation& observation() const { return observation_; }
   const tracking::Voxels& voxels() const { return voxels_; }  // the last tracked frame's hull
+  const carve::HullCarver& hullCarver() const { return *hull_; }
 
  private:
   io::TrackFrame estimate(int frame, const carve::CarveResult& hull, Stopwatch& watch);
@@ -80,6 +82,7 @@ class TrackSession {
   carve::Observation observation_;
   gpu::Backend backend_;
   std::unique_ptr<carve::VoxelCarver> carver_;
+  std::optional<carve::HullCarver> hull_;  // on carver_, calibration_.cameras and observation_
   std::unique_ptr<blob_em::BlobFitter> fitter_;
   std::unique_ptr<particle_kl::ParticleKl> evaluator_;
   motion::MotionModel model_;

@@ -22,8 +22,7 @@ CarveGrid CarveGrid::fit(const vision::CaptureVolume& volume, double voxel) {
   grid.origin = volume.min;
   grid.voxel = voxel;
   grid.levels = std::max(0, static_cast<int>(std::ceil(std::log2(kCoarseCell / voxel) - 1e-9)));
-  const double coarse_size = voxel * (1 << grid.levels);
-  for (int axis = 0; axis < 3; ++axis) grid.coarse[axis] = static_cast<int>(std::ceil(size[axis] / coarse_size - 1e-9));
+  for (int axis = 0; axis < 3; ++axis) grid.coarse[axis] = static_cast<int>(std::ceil(size[axis] / grid.coarseSize() - 1e-9));
   const int finest = grid.coarse.maxCoeff() << grid.levels;
   if (finest > static_cast<int>(CARVE_AXIS_MASK) + 1)
     throw Error(fmt::format("a {:.2f} x {:.2f} x {:.2f} m volume at {} m voxels needs {} voxels along an axis (at most {})", size.x(),
@@ -59,7 +58,7 @@ CarveCamera packCamera(const vision::Camera& camera, std::uint32_t first_pixel) 
 // covers the curvature between samples and float rounding). The whole image when some of the
 // box is not in front of the camera.
 uvec4 classifiedWindow(const vision::Camera& camera, const CarveGrid& grid) {
-  const Eigen::Vector3d box = (grid.coarse.cast<double>() * grid.voxel * double(1 << grid.levels));
+  const Eigen::Vector3d box = grid.coarse.cast<double>() * grid.coarseSize();
   const int steps = (grid.coarse.maxCoeff() << grid.levels);
   const uvec4 whole{0, 0, static_cast<std::uint32_t>(camera.width), static_cast<std::uint32_t>(camera.height)};
   double u0 = 1e30, u1 = -1e30, v0 = 1e30, v1 = -1e30;
@@ -98,15 +97,11 @@ void VoxelCarver::configure(const std::vector<vision::Camera>& cameras, const Ca
   camera_models_ = cameras;
   cameras_.clear();
   background_.clear();
-  std::uint32_t first_pixel = 0, first_entry = 0;
+  std::uint32_t first_pixel = 0;
   for (std::size_t c = 0; c < cameras.size(); ++c) {
     const vision::Camera& camera = cameras[c];
     if (camera.width <= 0 || camera.height <= 0) throw Error(fmt::format("carve: camera {} has no image size", camera.name));
-    CarveCamera packed = packCamera(camera, first_pixel);
-    packed.window = classifiedWindow(camera, grid);
-    packed.image.w = first_entry;
-    first_entry += packed.window.z * (packed.window.w + 1);
-    cameras_.push_back(packed);
+    cameras_.push_back(packCamera(camera, first_pixel));
     first_pixel += static_cast<std::uint32_t>(camera.width * camera.height);
     if (backgrounds) {
       const vision::BackgroundModel& model = (*backgrounds)[c];
@@ -119,10 +114,6 @@ void VoxelCarver::configure(const std::vector<vision::Camera>& cameras, const Ca
   }
   pixels_.assign(first_pixel, 0);
   params_ = {};
-  params_.origin_voxel = {static_cast<float>(grid.origin.x()), static_cast<float>(grid.origin.y()),
-                          static_cast<float>(grid.origin.z()), static_cast<float>(grid.voxel)};
-  params_.coarse_dims = {static_cast<std::uint32_t>(grid.coarse.x()), static_cast<std::uint32_t>(grid.coarse.y()),
-                         static_cast<std::uint32_t>(grid.coarse.z()), static_cast<std::uint32_t>(grid.levels)};
   params_.camera_count = static_cast<std::uint32_t>(cameras.size());
   params_.use_silhouettes = backgrounds ? 0u : 1u;
   if (backgrounds) {
@@ -137,6 +128,24 @@ void VoxelCarver::configure(const std::vector<vision::Camera>& cameras, const Ca
   params_.max_cells = kMaxCells;
   params_.max_voxels = kMaxVoxels;
   static_dirty_ = true;
+  grid_ = {};
+  grid_.coarse.setZero();  // no grid yet: setGrid below sets it
+  setGrid(grid);
+}
+
+void VoxelCarver::setGrid(const CarveGrid& grid) {
+  if (grid == grid_) return;
+  grid_ = grid;
+  std::uint32_t first_entry = 0;
+  for (std::size_t c = 0; c < cameras_.size(); ++c) {
+    cameras_[c].window = classifiedWindow(camera_models_[c], grid);
+    cameras_[c].image.w = first_entry;
+    first_entry += cameras_[c].window.z * (cameras_[c].window.w + 1);
+  }
+  params_.origin_voxel = {static_cast<float>(grid.origin.x()), static_cast<float>(grid.origin.y()),
+                          static_cast<float>(grid.origin.z()), static_cast<float>(grid.voxel)};
+  params_.coarse_dims = {static_cast<std::uint32_t>(grid.coarse.x()), static_cast<std::uint32_t>(grid.coarse.y()),
+                         static_cast<std::uint32_t>(grid.coarse.z()), static_cast<std::uint32_t>(grid.levels)};
 }
 
 CarveResult VoxelCarver::carve(std::span<const cv::Mat> images, std::span<const cv::Mat> masks) {

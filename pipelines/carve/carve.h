@@ -28,6 +28,9 @@ struct CarveGrid {
   int levels = 3;
   Eigen::Vector3i coarse = Eigen::Vector3i::Ones();
 
+  bool operator==(const CarveGrid&) const = default;
+  double coarseSize() const { return voxel * (1 << levels); }
+
   // Coarse cells of about 16 cm; throws Error when the volume needs more than 1024 voxels
   // along an axis (the cell encoding's limit) or the voxel size is absurd.
   static CarveGrid fit(const vision::CaptureVolume& volume, double voxel);
@@ -37,7 +40,7 @@ struct CarveGrid {
 struct CarveResult {
   std::vector<Voxel> voxels;  // sorted by cell
   bool overflow = false;      // the cell lists or the voxel buffer ran out (result incomplete)
-  std::vector<std::string> dark_cameras;  // carveFrame (observe.h): cameras that saw nothing this frame
+  std::vector<std::string> dark_cameras;  // HullCarver (observe.h): cameras that saw nothing this frame
 };
 
 class VoxelCarver {
@@ -46,14 +49,20 @@ class VoxelCarver {
   virtual std::string name() const = 0;
 
   // Once per sequence: the cameras, the grid and one background model per camera — or none,
-  // when every frame comes with given silhouettes.
+  // when every frame comes with given silhouettes. (The background statistics are uploaded once
+  // after this, not per frame.)
   void configure(const std::vector<vision::Camera>& cameras, const CarveGrid& grid,
                  const std::vector<vision::BackgroundModel>* backgrounds);
+  // Another grid for the frames from now on (a capture volume that follows the subject), keeping
+  // the cameras and background models: cheap, and nothing when the grid is the current one.
+  void setGrid(const CarveGrid& grid);
+  const CarveGrid& grid() const { return grid_; }
   // One frame: a CV_8UC3 image per camera, and in silhouette mode a CV_8UC1 mask per camera.
   CarveResult carve(std::span<const cv::Mat> images, std::span<const cv::Mat> masks = {});
   virtual std::vector<StageTiming> timings() const { return {}; }
 
-  // The packed inputs (for the parity test and the bench, which feed both backends alike).
+  // The packed inputs (for the parity test and the bench, which feed both backends alike;
+  // setInputs replaces all of them: configure again before setGrid).
   const CarveParams& params() const { return params_; }
   const std::vector<CarveCamera>& cameras() const { return cameras_; }
   const std::vector<std::uint32_t>& pixels() const { return pixels_; }
@@ -71,6 +80,7 @@ class VoxelCarver {
   std::vector<std::uint32_t> pixels_;
   std::vector<BackgroundStats> background_;
   std::vector<vision::Camera> camera_models_;
+  CarveGrid grid_;
   bool static_dirty_ = true;
 };
 

@@ -6,7 +6,7 @@
 // once per frame as foreground or background (background model or given silhouette), one
 // invocation per window column, top to bottom, into a table of column counts: entry
 // (column, row) counts the foreground pixels of that column's first `row` window rows (row 0 is
-// zero, written once at allocation). A rectangle's foreground count is then two reads per
+// zero). A rectangle's foreground count is then two reads per
 // column it spans (a footprint spans a few columns: 2–3 for a 2 cm voxel at 320×240, ~12 for a
 // 16 cm cell), with no second pass over the image.
 //

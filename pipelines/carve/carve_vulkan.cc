@@ -38,8 +38,6 @@ CarveVulkan::CarveVulkan(std::shared_ptr<const gpu::Context> context)
 
 void CarveVulkan::upload(bool static_inputs_changed) {
   if (static_inputs_changed || !buffers_ || buffers_->pixels.bytes() < pixels_.size() * sizeof(std::uint32_t)) {
-    std::size_t entries = 1;
-    for (const CarveCamera& camera : cameras_) entries = std::max<std::size_t>(entries, camera.image.w + camera.window.z * (camera.window.w + 1));
     buffers_.reset();
     buffers_.emplace(Buffers{
         gpu::Buffer(*context_, cameras_.size() * sizeof(CarveCamera), gpu::BufferRole::kInput),
@@ -48,19 +46,24 @@ void CarveVulkan::upload(bool static_inputs_changed) {
         gpu::Buffer(*context_, 2 * std::size_t{params_.max_cells} * sizeof(std::uint32_t), gpu::BufferRole::kInput),
         gpu::Buffer(*context_, sizeof(CarveState), gpu::BufferRole::kReadback),
         gpu::Buffer(*context_, std::size_t{params_.max_voxels} * sizeof(Voxel), gpu::BufferRole::kReadback),
-        gpu::Buffer(*context_, entries * sizeof(std::uint32_t), gpu::BufferRole::kInput)});
-    // The tables' row 0 stays zero: the shader never writes it.
-    std::memset(buffers_->counts.view<std::uint32_t>(entries).data(), 0, entries * sizeof(std::uint32_t));
+        std::nullopt});
     pipeline_.bind(CARVE_BINDING_CAMERAS, buffers_->cameras);
     pipeline_.bind(CARVE_BINDING_PIXELS, buffers_->pixels);
     pipeline_.bind(CARVE_BINDING_BACKGROUND, buffers_->background);
     pipeline_.bind(CARVE_BINDING_CELLS, buffers_->cells);
     pipeline_.bind(CARVE_BINDING_STATE, buffers_->state);
     pipeline_.bind(CARVE_BINDING_VOXELS, buffers_->voxels);
-    pipeline_.bind(CARVE_BINDING_COUNTS, buffers_->counts);
-    copyInto(buffers_->cameras, cameras_);
     copyInto(buffers_->background, background_);
   }
+  // The windows (and so the tables' size) change with the grid; the classify pass writes every
+  // entry it reads, row 0 included, so a grown table needs no clearing.
+  std::size_t entries = 1;
+  for (const CarveCamera& camera : cameras_) entries = std::max<std::size_t>(entries, camera.image.w + camera.window.z * (camera.window.w + 1));
+  if (!buffers_->counts || buffers_->counts->bytes() < entries * sizeof(std::uint32_t)) {
+    buffers_->counts.emplace(*context_, entries * sizeof(std::uint32_t), gpu::BufferRole::kInput);
+    pipeline_.bind(CARVE_BINDING_COUNTS, *buffers_->counts);
+  }
+  copyInto(buffers_->cameras, cameras_);
   copyInto(buffers_->pixels, pixels_);
 }
 

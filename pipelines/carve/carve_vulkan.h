@@ -35,7 +35,7 @@ class CarveVulkan final : public VoxelCarver {
     gpu::Buffer cells;
     gpu::Buffer state;
     gpu::Buffer voxels;
-    gpu::Buffer counts;
+    std::optional<gpu::Buffer> counts;  // grows with the grid's windows
   };
 
   std::shared_ptr<const gpu::Context> context_;  // outlives the members below

@@ -1,6 +1,7 @@
 #include "pipelines/carve/observe.h"
 
 #include <algorithm>
+#include <cmath>
 
 #include <fmt/format.h>
 #include <opencv2/imgproc.hpp>
@@ -85,20 +86,86 @@ bool isDark(const cv::Mat& image, const vision::BackgroundModel& background) {
   return 2 * dark > seen;
 }
 
-CarveResult carveFrame(VoxelCarver& carver, const io::Sequence& sequence, const Observation& observation, int frame) {
+HullCarver::HullCarver(VoxelCarver& carver, const std::vector<vision::Camera>& cameras, const Observation& observation)
+    : carver_(carver), cameras_(cameras), observation_(observation) {
+  if (!observation.silhouettes && observation.backgrounds.size() != cameras.size())
+    throw Error(fmt::format("carve: {} background models for {} cameras", observation.backgrounds.size(), cameras.size()));
+  carver_.configure(cameras, observation.grid, observation.silhouettes ? nullptr : &observation.backgrounds);
+}
+
+CarveResult HullCarver::carveFrame(const io::Sequence& sequence, int frame) {
   if (frame < 0 || frame >= sequence.frameCount())
     throw Error(fmt::format("frame {}: the sequence has frames 0..{}", frame, sequence.frameCount() - 1));
-  carver.configure(sequence.cameras(), observation.grid, observation.silhouettes ? nullptr : &observation.backgrounds);
   std::vector<cv::Mat> images, masks;
   for (std::size_t c = 0; c < sequence.cameras().size(); ++c) {
     images.push_back(sequence.image(static_cast<int>(c), frame));
-    if (observation.silhouettes) masks.push_back(sequence.mask(static_cast<int>(c), frame));
+    if (observation_.silhouettes) masks.push_back(sequence.mask(static_cast<int>(c), frame));
   }
-  CarveResult result = carver.carve(images, masks);
-  for (std::size_t c = 0; c < images.size() && !observation.silhouettes; ++c) {
-    if (isDark(images[c], observation.backgrounds[c])) result.dark_cameras.push_back(sequence.cameras()[c].name);
+  return carve(images, masks);
+}
+
+CarveResult HullCarver::carve(const std::vector<cv::Mat>& images, const std::vector<cv::Mat>& masks) {
+  CarveResult result;
+  bool done = false;
+  if (box_) {
+    const CarveGrid& grid = observation_.grid;
+    CarveGrid box = grid;
+    box.origin = grid.origin + box_->cast<double>() * grid.coarseSize();
+    box.coarse = (grid.coarse - *box_).cwiseMin(Eigen::Vector3i(followCells(), followCells(), grid.coarse.z()));
+    result = carveOn(box, images, masks);
+    done = !result.voxels.empty();
+  }
+  if (!done) {
+    result = carveOn(observation_.grid, images, masks);
+    ++whole_volume_carves_;
+  }
+  if (observation_.follow > 0) followInto(result);
+  for (std::size_t c = 0; c < images.size() && !observation_.silhouettes; ++c) {
+    if (isDark(images[c], observation_.backgrounds[c])) result.dark_cameras.push_back(cameras_[c].name);
   }
   return result;
+}
+
+// The box's width in coarse cells: the follow width rounded up, at most the grid's.
+int HullCarver::followCells() const {
+  return std::min(static_cast<int>(std::ceil(observation_.follow / observation_.grid.coarseSize() - 1e-9)),
+                  std::max(observation_.grid.coarse.x(), observation_.grid.coarse.y()));
+}
+
+// Carves on `grid` (the whole grid or a box of it on its coarse lattice) and returns the voxels
+// as cells of the whole grid.
+CarveResult HullCarver::carveOn(const CarveGrid& grid, const std::vector<cv::Mat>& images, const std::vector<cv::Mat>& masks) {
+  carver_.setGrid(grid);
+  CarveResult result = carver_.carve(images, masks);
+  const Eigen::Vector3d offset = (grid.origin - observation_.grid.origin) / observation_.grid.voxel;
+  const std::uint32_t dx = static_cast<std::uint32_t>(std::lround(offset.x())), dy = static_cast<std::uint32_t>(std::lround(offset.y()));
+  if (dx != 0 || dy != 0)
+    for (Voxel& voxel : result.voxels) voxel.cell += dx + (dy << CARVE_AXIS_BITS);  // in range: the box lies in the grid
+  return result;
+}
+
+// Centres the next frame's box on the median voxel (x and y) of this hull; none after an empty hull.
+void HullCarver::followInto(const CarveResult& hull) {
+  if (hull.voxels.empty()) {
+    box_.reset();
+    return;
+  }
+  std::vector<int> xs, ys;
+  for (const Voxel& voxel : hull.voxels) {
+    xs.push_back(static_cast<int>(voxel.cell & CARVE_AXIS_MASK));
+    ys.push_back(static_cast<int>((voxel.cell >> CARVE_AXIS_BITS) & CARVE_AXIS_MASK));
+  }
+  const auto median = [](std::vector<int>& v) {
+    std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+    return v[v.size() / 2];
+  };
+  const CarveGrid& grid = observation_.grid;
+  const double finer = 1 << grid.levels, half = 0.5 * followCells();
+  const int n = followCells();
+  const auto first = [&](int median_voxel, int coarse) {
+    return std::clamp(static_cast<int>(std::lround((median_voxel + 0.5) / finer - half)), 0, std::max(coarse - n, 0));
+  };
+  box_ = Eigen::Vector3i(first(median(xs), grid.coarse.x()), first(median(ys), grid.coarse.y()), 0);
 }
 
 cv::Mat hullSilhouette(const CarveGrid& grid, std::span<const Voxel> voxels, const vision::Camera& camera) {

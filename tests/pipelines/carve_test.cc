@@ -1,6 +1,8 @@
 // The carve pass: Vulkan against the CPU reference on fresh random inputs (validation layer
 // on), and the hull of rendered studio sequences against the true body.
 #include <algorithm>
+#include <cmath>
+#include <limits>
 #include <random>
 #include <set>
 
@@ -26,6 +28,7 @@ namespace pirouette::carve {
 namespace {
 
 const vision::CaptureVolume kVolume{{-1.0, -1.0, 0.0}, {1.0, 1.0, 2.0}};
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 std::vector<vision::Camera> ringOfCameras(int count, int width, int height, std::mt19937_64& rng) {
   std::uniform_real_distribution<double> jitter(-0.3, 0.3);
@@ -292,6 +295,87 @@ TEST_F(CarveParity, ARenderedStudioFrameGivesTheSameVoxels) {
   EXPECT_TRUE(testing::matchesReferenceSet<Voxel>(reference.voxels, actual.voxels, cellOf, sameColour, 0.005));
 }
 
+// --- the capture volume that follows the subject -------------------------------------------
+
+// The subject travels across a 4 m room (one frame with the arms spread, one with nobody in the
+// room): the box that follows it carves exactly the room's voxels inside the box, on both
+// backends, and the box holds the whole body.
+class CarveFollow : public testing::VulkanTest {};
+
+TEST_F(CarveFollow, TheBoxThatFollowsTheSubjectHoldsTheBodyAndTheRoomsVoxels) {
+  PIROUETTE_FRESH_SEED(seed);
+  const body::BodyModel& model = body::BodyModel::builtin();
+  const vision::CaptureVolume room{{-2.0, -2.0, 0.0}, {2.0, 2.0, 2.2}};
+  io::StudioOptions studio_options;
+  studio_options.seed = seed;
+  const io::Studio studio(model, io::SubjectSurface::builtin(model), io::fitRig(io::Rig::load("paper4"), room, 4), studio_options);
+  Observation observation;
+  observation.volume = room;
+  observation.grid = CarveGrid::fit(room, 0.02);
+  for (int c = 0; c < 4; ++c) {
+    std::vector<cv::Mat> empty;
+    for (int b = 0; b < 5; ++b) empty.push_back(studio.renderBackground(c, -1 - b));
+    observation.backgrounds.push_back(vision::BackgroundModel::learn(empty));
+  }
+  Observation following = observation;
+  following.follow = 2.4;
+  // Root x, y per frame, 0.28 m steps; NaN: the room is empty. Frame 4 spreads the arms (1.7 m
+  // fingertip to fingertip).
+  const std::vector<Eigen::Vector2d> path = {{-1.0, -0.9}, {-0.8, -0.7}, {-0.6, -0.5}, {-0.4, -0.3}, {-0.2, -0.1},
+                                            {0.0, 0.1},   {0.2, 0.3},   {kNaN, kNaN}, {0.9, 1.0},   {1.1, 1.2}};
+  CarveCpu cpu, cpu_following;
+  CarveVulkan vulkan_following(sharedContext());
+  HullCarver whole(cpu, studio.cameras(), observation), box(cpu_following, studio.cameras(), following),
+      device_box(vulkan_following, studio.cameras(), following);
+  int box_frames = 0;
+  for (std::size_t frame = 0; frame < path.size(); ++frame) {
+    const bool empty_room = std::isnan(path[frame].x());
+    Eigen::VectorXd pose = model.restPose();
+    pose.head<3>() = Eigen::Vector3d(path[frame].x(), path[frame].y(), 0.98);
+    pose[3] = 0.3 * double(frame);
+    pose[model.poseIndex("l_upper_arm.elevate")] = frame == 4 ? 1.5 : 0.3;
+    pose[model.poseIndex("r_upper_arm.elevate")] = frame == 4 ? -1.5 : -0.3;
+    std::vector<cv::Mat> images;
+    for (int c = 0; c < 4; ++c) images.push_back(empty_room ? studio.renderBackground(c, int(frame)) : studio.renderFrame(c, int(frame), {pose}));
+    const CarveResult reference = whole.carve(images);
+    const int whole_before = box.wholeVolumeCarves();
+    const CarveResult followed = box.carve(images), device = device_box.carve(images);
+    box_frames += box.wholeVolumeCarves() == whole_before;
+    ASSERT_FALSE(reference.overflow);
+    // The room's voxels inside the box this frame was carved on.
+    const CarveGrid& carved = box.lastGrid();
+    const Eigen::Vector3i first = ((carved.origin - observation.grid.origin) / observation.grid.voxel).array().round().cast<int>();
+    const Eigen::Vector3i end = first + carved.coarse * (1 << carved.levels);
+    std::vector<Voxel> inside_box;
+    std::size_t body = 0, body_in_box = 0;
+    const auto capsules = studio.place(pose);
+    for (const Voxel& voxel : reference.voxels) {
+      const Eigen::Vector3i cell(int(voxel.cell & CARVE_AXIS_MASK), int((voxel.cell >> CARVE_AXIS_BITS) & CARVE_AXIS_MASK),
+                                 int(voxel.cell >> (2 * CARVE_AXIS_BITS)));
+      const bool in_box = (cell.array() >= first.array()).all() && (cell.array() < end.array()).all();
+      if (in_box) inside_box.push_back(voxel);
+      const Eigen::Vector3f centre = observation.grid.centre(voxel.cell).cast<float>();
+      const bool in_body = !empty_room && std::any_of(capsules.begin(), capsules.end(),
+                                                      [&](const auto& capsule) { return io::capsuleDistance(capsule, centre) < 0; });
+      body += in_body, body_in_box += in_body && in_box;
+    }
+    if (empty_room) {
+      EXPECT_LT(reference.voxels.size(), 50u) << "frame " << frame << ": the empty room";
+    } else {
+      EXPECT_GT(body, 1500u) << "frame " << frame;
+      EXPECT_EQ(body_in_box, body) << "frame " << frame << ": the box holds the whole body";
+    }
+    // The box lies on the room's lattice: the same cells; only float rounding of the shifted
+    // origin can tip a tie (0.5 % allowed, as between the backends).
+    EXPECT_TRUE(testing::matchesReferenceSet<Voxel>(inside_box, followed.voxels, cellOf, sameColour, 0.005)) << "frame " << frame;
+    EXPECT_TRUE(testing::matchesReferenceSet<Voxel>(followed.voxels, device.voxels, cellOf, sameColour, 0.005)) << "frame " << frame;
+  }
+  // The box carves every frame but the first, the empty room and the frame after it.
+  EXPECT_EQ(box_frames, int(path.size()) - 3);
+  EXPECT_EQ(device_box.wholeVolumeCarves(), box.wholeVolumeCarves());
+  EXPECT_EQ(box.lastGrid().coarse, Eigen::Vector3i(15, 15, observation.grid.coarse.z()));  // 2.4 m of 16 cm cells
+}
+
 // PARSEC bodytrack with its own FG masks: the hull projected back into the cameras overlaps the
 // masks. At 2 cm the mean IoU is 0.786 (0.764–0.814 per camera); at 1 cm 0.811.
 TEST(CarveRealData, ParsecHullMatchesItsMasks) {
@@ -302,8 +386,9 @@ TEST(CarveRealData, ParsecHullMatchesItsMasks) {
     const Observation observation = observe(sequence, voxel);
     ASSERT_TRUE(observation.silhouettes);
     CarveCpu carver;
+    HullCarver carving(carver, sequence.cameras(), observation);
     for (int frame = 0; frame < sequence.frameCount(); frame += voxel < 0.015 ? 3 : 1) {
-      const CarveResult hull = carveFrame(carver, sequence, observation, frame);
+      const CarveResult hull = carving.carveFrame(sequence, frame);
       ASSERT_FALSE(hull.overflow);
       double sum = 0.0;
       for (std::size_t c = 0; c < sequence.cameras().size(); ++c) {
@@ -351,7 +436,7 @@ TEST(CarveRealData, Pose2SimHullFromTheMedianBackgroundLandsOnThePerson) {
   ASSERT_FALSE(observation.silhouettes);
   constexpr int kFrame = 50;
   CarveCpu carver;
-  const CarveResult hull = carveFrame(carver, sequence, observation, kFrame);
+  const CarveResult hull = HullCarver(carver, sequence.cameras(), observation).carveFrame(sequence, kFrame);
   ASSERT_FALSE(hull.overflow);
   const auto keypoints = testing::trcKeypoints(folder / "reference_3d" / "S00_P00_T01_BalancingTrial_0-100.trc", kFrame + 1);
   ASSERT_EQ(keypoints.size(), 21u);

@@ -173,8 +173,11 @@ FrameData Recording::frame(int frame, bool voxels) {
       status.push_back(fmt::format("error max {:.0f} mm mean {:.0f} mm", timeline_.max_mm[i], timeline_.mean_mm[i]));
   for (const std::string& s : status) data.status += (data.status.empty() ? "" : "  ") + s;
   if (voxels && carver_) {
-    if (!observation_) observation_ = carve::observe(sequence_, options_.voxel, carve::parseForegroundSource(options_.foreground));
-    const carve::CarveResult hull = carve::carveFrame(*carver_, sequence_, *observation_, frame);
+    if (!observation_) {
+      observation_ = carve::observe(sequence_, options_.voxel, carve::parseForegroundSource(options_.foreground));
+      hull_.emplace(*carver_, sequence_.cameras(), *observation_);
+    }
+    const carve::CarveResult hull = hull_->carveFrame(sequence_, frame);
     data.voxel_size = observation_->grid.voxel;
     for (const carve::Voxel& v : hull.voxels) {
       data.voxels.push_back(observation_->grid.centre(v.cell).cast<float>());

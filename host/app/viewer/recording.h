@@ -56,6 +56,7 @@ class Recording {
   io::JointTable truth_;
   std::unique_ptr<carve::VoxelCarver> carver_;
   std::optional<carve::Observation> observation_;
+  std::optional<carve::HullCarver> hull_;  // on carver_ and observation_, made with them
   SceneInfo info_;
   Timeline timeline_;
 };
