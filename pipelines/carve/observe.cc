@@ -93,15 +93,36 @@ HullCarver::HullCarver(VoxelCarver& carver, const std::vector<vision::Camera>& c
   carver_.configure(cameras, observation.grid, observation.silhouettes ? nullptr : &observation.backgrounds);
 }
 
+HullCarver::FrameImages HullCarver::load(const io::Sequence& sequence, int frame) const {
+  FrameImages loaded{&sequence, frame, {}, {}};
+  for (std::size_t c = 0; c < sequence.cameras().size(); ++c) {
+    loaded.images.push_back(sequence.image(static_cast<int>(c), frame));
+    if (observation_.silhouettes) loaded.masks.push_back(sequence.mask(static_cast<int>(c), frame));
+  }
+  return loaded;
+}
+
+// The frame's images: read ahead when they were, else now. A read ahead that failed is read
+// again here, so its error comes from the frame that has it, when it is asked for.
+HullCarver::FrameImages HullCarver::take(const io::Sequence& sequence, int frame) {
+  if (ahead_.valid()) {
+    try {
+      FrameImages ahead = ahead_.get();
+      if (ahead.sequence == &sequence && ahead.frame == frame) return ahead;
+    } catch (const std::exception&) {
+    }
+  }
+  return load(sequence, frame);
+}
+
 CarveResult HullCarver::carveFrame(const io::Sequence& sequence, int frame) {
   if (frame < 0 || frame >= sequence.frameCount())
     throw Error(fmt::format("frame {}: the sequence has frames 0..{}", frame, sequence.frameCount() - 1));
-  std::vector<cv::Mat> images, masks;
-  for (std::size_t c = 0; c < sequence.cameras().size(); ++c) {
-    images.push_back(sequence.image(static_cast<int>(c), frame));
-    if (observation_.silhouettes) masks.push_back(sequence.mask(static_cast<int>(c), frame));
-  }
-  return carve(images, masks);
+  FrameImages current = take(sequence, frame);
+  if (frame == last_frame_ + 1 && frame + 1 < sequence.frameCount())
+    ahead_ = std::async(std::launch::async, [this, &sequence, frame] { return load(sequence, frame + 1); });
+  last_frame_ = frame;
+  return carve(current.images, current.masks);
 }
 
 CarveResult HullCarver::carve(const std::vector<cv::Mat>& images, const std::vector<cv::Mat>& masks) {

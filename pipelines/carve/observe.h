@@ -2,6 +2,7 @@
 // From a sequence to the carve pass's inputs: the capture volume (the sequence's, or what the
 // cameras see together), and the foreground source — given silhouettes, a background model
 // learned from empty-scene frames, or a temporal median when there are none.
+#include <future>
 #include <optional>
 #include <string>
 #include <vector>
@@ -50,13 +51,24 @@ class HullCarver {
   // (isDark): their foreground is the whole image, so they carve nothing and the hull is not the
   // body's.
   CarveResult carve(const std::vector<cv::Mat>& images, const std::vector<cv::Mat>& masks = {});
-  CarveResult carveFrame(const io::Sequence& sequence, int frame);  // loads the frame, then carve()
+  // Loads the frame, then carve(). Called on consecutive frames, it reads the next frame's
+  // images on another thread while this one is carved and tracked (decoding four PNGs is as long
+  // as the carve); `sequence` must then outlive this.
+  CarveResult carveFrame(const io::Sequence& sequence, int frame);
 
   const VoxelCarver& carver() const { return carver_; }
   const CarveGrid& lastGrid() const { return carver_.grid(); }  // the box or the whole volume's grid
   int wholeVolumeCarves() const { return whole_volume_carves_; }  // frames carved over the whole volume
 
  private:
+  struct FrameImages {
+    const io::Sequence* sequence = nullptr;
+    int frame = -1;
+    std::vector<cv::Mat> images, masks;
+  };
+  FrameImages load(const io::Sequence& sequence, int frame) const;
+  FrameImages take(const io::Sequence& sequence, int frame);
+
   CarveResult carveOn(const CarveGrid& grid, const std::vector<cv::Mat>& images, const std::vector<cv::Mat>& masks);
   int followCells() const;
   void followInto(const CarveResult& hull);
@@ -64,6 +76,8 @@ class HullCarver {
   VoxelCarver& carver_;
   const std::vector<vision::Camera>& cameras_;
   const Observation& observation_;
+  std::future<FrameImages> ahead_;  // the frame after the last one carveFrame was asked for
+  int last_frame_ = -2;
   std::optional<Eigen::Vector3i> box_;  // the box's first coarse cell in the grid, when following
   int whole_volume_carves_ = 0;
 };

@@ -108,7 +108,9 @@ TEST_F(CliBlobs, TheSleeveSplitsAndPlainSegmentsDoNot) {
   ASSERT_EQ(result.exit_code, 0) << result.err;
   const body::BodyModel& body = body::BodyModel::builtin();  // same segments as the subject's
   std::map<std::string, std::vector<std::vector<double>>> blobs;  // segment → (offset, r, g, b)
-  for (const vision::AppearanceBlob& b : vision::AppearanceModel::load(out / "appearance.txt", body).blobs())
+  // Held in a variable: a range-for over load(…).blobs() would walk a destroyed temporary's blobs.
+  const vision::AppearanceModel learned = vision::AppearanceModel::load(out / "appearance.txt", body);
+  for (const vision::AppearanceBlob& b : learned.blobs())
     blobs[body.segments()[b.segment].name].push_back({b.offset, b.colour_mean.x(), b.colour_mean.y(), b.colour_mean.z()});
   for (const char* arm : {"l_upper_arm", "r_upper_arm"}) {
     ASSERT_EQ(blobs[arm].size(), 2u) << arm;
