@@ -62,9 +62,13 @@ uvec3 decode(uint cell) {
 
 uint encode(uvec3 c) { return c.x | (c.y << CARVE_AXIS_BITS) | (c.z << (2 * CARVE_AXIS_BITS)); }
 
-// A lattice point of a level: origin + index × size, the one formula every cell corner uses (so
-// corners shared by neighbouring cells are the same float point; the CPU reference alike).
-vec3 latticePoint(uvec3 index, float size) { return params.origin_voxel.xyz + vec3(index) * size; }
+// A level's lattice offset: the box's first coarse cell in the bigger grid, in that level's cells.
+uvec3 latticeOffset(uint level) { return uvec3(params.coarse_offset_x, params.coarse_offset_y, params.coarse_offset_z) << level; }
+
+// A lattice point of a level: origin + (index + offset) × size, the one formula every cell corner
+// uses (so corners shared by neighbouring cells, and by a box and its bigger grid, are the same
+// float point; the CPU reference alike).
+vec3 latticePoint(uvec3 index, uint level, float size) { return params.origin_voxel.xyz + vec3(index + latticeOffset(level)) * size; }
 
 // The pixel rectangle (x0, x1, y0, y1) of projected corners' bounds lo..hi, clipped to the image.
 ivec4 pixelRect(CarveCamera camera, vec2 lo, vec2 hi) {
@@ -108,7 +112,7 @@ uint testChildren(uvec3 first, uint level, uint alive, out uint full) {
     // points (project()'s arithmetic: ((r·x + r·y) + r·z) + t, the same products and sums).
     vec3 along_x[3], along_y[3], along_z[3];
     [[unroll]] for (uint i = 0u; i < 3u; ++i) {
-      const vec3 q = latticePoint(first + uvec3(i), size);
+      const vec3 q = latticePoint(first + uvec3(i), level, size);
       along_x[i] = vec3(camera.row0.x, camera.row1.x, camera.row2.x) * q.x;
       along_y[i] = vec3(camera.row0.y, camera.row1.y, camera.row2.y) * q.y;
       along_z[i] = vec3(camera.row0.z, camera.row1.z, camera.row2.z) * q.z;
@@ -168,7 +172,7 @@ void storeCell(uint slot, uint cell) {
 // A finest voxel's colour word (voxels' layout): the mean colour of the pixels its centre
 // projects to; 0 when it projects into no camera's image (then it is dropped).
 uint voxelColour(uint cell) {
-  const vec3 centre = params.origin_voxel.xyz + (vec3(decode(cell)) + 0.5) * params.origin_voxel.w;
+  const vec3 centre = params.origin_voxel.xyz + (vec3(decode(cell) + latticeOffset(params.coarse_dims.w)) + 0.5) * params.origin_voxel.w;
   uvec3 sum = uvec3(0u);
   uint seen = 0u;
   for (uint camera_index = 0u; camera_index < params.camera_count; ++camera_index) {

@@ -33,7 +33,7 @@ CarveGrid CarveGrid::fit(const vision::CaptureVolume& volume, double voxel) {
 Eigen::Vector3d CarveGrid::centre(std::uint32_t cell) const {
   const Eigen::Vector3d index(cell & CARVE_AXIS_MASK, (cell >> CARVE_AXIS_BITS) & CARVE_AXIS_MASK,
                               (cell >> (2 * CARVE_AXIS_BITS)) & CARVE_AXIS_MASK);
-  return origin + (index.array() + 0.5).matrix() * voxel;
+  return origin + ((first * (1 << levels)).cast<double>().array() + index.array() + 0.5).matrix() * voxel;
 }
 
 namespace {
@@ -59,11 +59,12 @@ CarveCamera packCamera(const vision::Camera& camera, std::uint32_t first_pixel) 
 // box is not in front of the camera.
 uvec4 classifiedWindow(const vision::Camera& camera, const CarveGrid& grid) {
   const Eigen::Vector3d box = grid.coarse.cast<double>() * grid.coarseSize();
+  const Eigen::Vector3d corner_min = grid.origin + grid.first.cast<double>() * grid.coarseSize();
   const int steps = (grid.coarse.maxCoeff() << grid.levels);
   const uvec4 whole{0, 0, static_cast<std::uint32_t>(camera.width), static_cast<std::uint32_t>(camera.height)};
   double u0 = 1e30, u1 = -1e30, v0 = 1e30, v1 = -1e30;
   for (int corner = 0; corner < 8; ++corner) {
-    const Eigen::Vector3d p = grid.origin + Eigen::Vector3d(corner & 1, (corner >> 1) & 1, corner >> 2).cwiseProduct(box);
+    const Eigen::Vector3d p = corner_min + Eigen::Vector3d(corner & 1, (corner >> 1) & 1, corner >> 2).cwiseProduct(box);
     if ((camera.R * p + camera.t).z() < 0.05) return whole;
   }
   for (int edge = 0; edge < 12; ++edge) {
@@ -74,7 +75,7 @@ uvec4 classifiedWindow(const vision::Camera& camera, const CarveGrid& grid) {
     for (int s = 0; s <= steps; ++s) {
       Eigen::Vector3d t = from;
       t[axis] = double(s) / steps;
-      const std::optional<Eigen::Vector2d> pixel = camera.project(grid.origin + t.cwiseProduct(box));
+      const std::optional<Eigen::Vector2d> pixel = camera.project(corner_min + t.cwiseProduct(box));
       if (!pixel) return whole;
       u0 = std::min(u0, pixel->x()), u1 = std::max(u1, pixel->x()), v0 = std::min(v0, pixel->y()), v1 = std::max(v1, pixel->y());
     }
@@ -146,6 +147,9 @@ void VoxelCarver::setGrid(const CarveGrid& grid) {
                           static_cast<float>(grid.origin.z()), static_cast<float>(grid.voxel)};
   params_.coarse_dims = {static_cast<std::uint32_t>(grid.coarse.x()), static_cast<std::uint32_t>(grid.coarse.y()),
                          static_cast<std::uint32_t>(grid.coarse.z()), static_cast<std::uint32_t>(grid.levels)};
+  params_.coarse_offset_x = static_cast<std::uint32_t>(grid.first.x());
+  params_.coarse_offset_y = static_cast<std::uint32_t>(grid.first.y());
+  params_.coarse_offset_z = static_cast<std::uint32_t>(grid.first.z());
 }
 
 CarveResult VoxelCarver::carve(std::span<const cv::Mat> images, std::span<const cv::Mat> masks) {

@@ -27,6 +27,9 @@ struct CarveGrid {
   double voxel = 0.02;
   int levels = 3;
   Eigen::Vector3i coarse = Eigen::Vector3i::Ones();
+  // A box of a bigger grid: its first coarse cell there (origin is the bigger grid's). Cells
+  // count from the box's corner; their positions are the bigger grid's to the bit.
+  Eigen::Vector3i first = Eigen::Vector3i::Zero();
 
   bool operator==(const CarveGrid&) const = default;
   double coarseSize() const { return voxel * (1 << levels); }

@@ -97,13 +97,19 @@ class Reference {
     return chroma2 > p_.chroma_threshold * p_.chroma_threshold || alpha < p_.darkest_shadow || alpha > p_.brightest;
   }
 
+  // The box's first coarse cell in the bigger grid, in a level's cells (carve_layout.h).
+  std::uint32_t offsetX(std::uint32_t level) const { return p_.coarse_offset_x << level; }
+  std::uint32_t offsetY(std::uint32_t level) const { return p_.coarse_offset_y << level; }
+  std::uint32_t offsetZ(std::uint32_t level) const { return p_.coarse_offset_z << level; }
+
   // The pixel rectangle a cell's corners project to in one camera; false when a corner is
   // behind the camera (then the camera cannot judge the cell). A corner is the lattice point
-  // origin + index × size, the one formula for every corner (the shader projects the lattice
-  // points that neighbouring cells share once).
-  bool footprint(const CarveCamera& camera, std::uint32_t cell, float size, int& px0, int& px1, int& py0, int& py1) const {
-    const std::uint32_t ix = cell & CARVE_AXIS_MASK, iy = (cell >> CARVE_AXIS_BITS) & CARVE_AXIS_MASK,
-                        iz = (cell >> (2 * CARVE_AXIS_BITS)) & CARVE_AXIS_MASK;
+  // origin + (index + offset) × size, the one formula for every corner (the shader projects the
+  // lattice points that neighbouring cells share once).
+  bool footprint(const CarveCamera& camera, std::uint32_t cell, std::uint32_t level, float size, int& px0, int& px1, int& py0,
+                 int& py1) const {
+    const std::uint32_t ix = (cell & CARVE_AXIS_MASK) + offsetX(level), iy = ((cell >> CARVE_AXIS_BITS) & CARVE_AXIS_MASK) + offsetY(level),
+                        iz = ((cell >> (2 * CARVE_AXIS_BITS)) & CARVE_AXIS_MASK) + offsetZ(level);
     float u_min = 1e30f, u_max = -1e30f, v_min = 1e30f, v_max = -1e30f;
     for (std::uint32_t corner = 0; corner < 8; ++corner) {
       float u, v;
@@ -155,7 +161,7 @@ class Reference {
     bool all_full = true;
     for (std::size_t c = 0; c < cameras_.size(); ++c) {
       int px0, px1, py0, py1;
-      if (!footprint(cameras_[c], cell, size, px0, px1, py0, py1)) {
+      if (!footprint(cameras_[c], cell, level, size, px0, px1, py0, py1)) {
         all_full = false;
         continue;
       }
@@ -173,7 +179,7 @@ class Reference {
     const float size = p_.origin_voxel.w;
     for (std::size_t c = 0; c < cameras_.size(); ++c) {
       int px0, px1, py0, py1;
-      if (!footprint(cameras_[c], cell, size, px0, px1, py0, py1)) continue;
+      if (!footprint(cameras_[c], cell, p_.coarse_dims.w, size, px0, px1, py0, py1)) continue;
       if (px0 > px1 || py0 > py1) return false;
       if (2 * foregroundCount(c, px0, px1, py0, py1) < std::uint32_t((px1 - px0 + 1) * (py1 - py0 + 1))) return false;
     }
@@ -184,9 +190,10 @@ class Reference {
     const bool full = (cell & CARVE_FULL_BIT) != 0;
     if (!full && !mostlyForeground(cell)) return;
     const float size = p_.origin_voxel.w;
-    const float cx = p_.origin_voxel.x + (float(cell & CARVE_AXIS_MASK) + 0.5f) * size;
-    const float cy = p_.origin_voxel.y + (float((cell >> CARVE_AXIS_BITS) & CARVE_AXIS_MASK) + 0.5f) * size;
-    const float cz = p_.origin_voxel.z + (float((cell >> (2 * CARVE_AXIS_BITS)) & CARVE_AXIS_MASK) + 0.5f) * size;
+    const std::uint32_t finest = p_.coarse_dims.w;
+    const float cx = p_.origin_voxel.x + (float((cell & CARVE_AXIS_MASK) + offsetX(finest)) + 0.5f) * size;
+    const float cy = p_.origin_voxel.y + (float(((cell >> CARVE_AXIS_BITS) & CARVE_AXIS_MASK) + offsetY(finest)) + 0.5f) * size;
+    const float cz = p_.origin_voxel.z + (float(((cell >> (2 * CARVE_AXIS_BITS)) & CARVE_AXIS_MASK) + offsetZ(finest)) + 0.5f) * size;
     std::uint32_t sum[3] = {0, 0, 0}, seen = 0;
     for (const CarveCamera& camera : cameras_) {
       float u, v;

@@ -97,9 +97,12 @@ struct CarveParams {
   float brightest;
   uint max_cells;  // per list
   uint max_voxels;
-  uint reserved0;
-  uint reserved1;
-  uint reserved2;
+  // A box of a bigger grid (a capture volume that follows the subject): its first coarse cell
+  // in that grid, whose origin origin_voxel is. Cells are the box's own (from 0), lattice points
+  // are the bigger grid's (index + offset << level), so the box sees the same float points.
+  uint coarse_offset_x;
+  uint coarse_offset_y;
+  uint coarse_offset_z;
 };
 PIROUETTE_CHECK_SIZE(CarveParams, 80)
 PIROUETTE_CHECK_OFFSET(CarveParams, chroma_threshold, 48)

@@ -131,7 +131,7 @@ CarveResult HullCarver::carve(const std::vector<cv::Mat>& images, const std::vec
   if (box_) {
     const CarveGrid& grid = observation_.grid;
     CarveGrid box = grid;
-    box.origin = grid.origin + box_->cast<double>() * grid.coarseSize();
+    box.first = *box_;
     box.coarse = (grid.coarse - *box_).cwiseMin(Eigen::Vector3i(followCells(), followCells(), grid.coarse.z()));
     result = carveOn(box, images, masks);
     done = !result.voxels.empty();
@@ -153,15 +153,16 @@ int HullCarver::followCells() const {
                   std::max(observation_.grid.coarse.x(), observation_.grid.coarse.y()));
 }
 
-// Carves on `grid` (the whole grid or a box of it on its coarse lattice) and returns the voxels
-// as cells of the whole grid.
+// Carves on `grid` (the whole grid or a box of it) and returns the voxels as cells of the whole grid.
 CarveResult HullCarver::carveOn(const CarveGrid& grid, const std::vector<cv::Mat>& images, const std::vector<cv::Mat>& masks) {
   carver_.setGrid(grid);
   CarveResult result = carver_.carve(images, masks);
-  const Eigen::Vector3d offset = (grid.origin - observation_.grid.origin) / observation_.grid.voxel;
-  const std::uint32_t dx = static_cast<std::uint32_t>(std::lround(offset.x())), dy = static_cast<std::uint32_t>(std::lround(offset.y()));
-  if (dx != 0 || dy != 0)
-    for (Voxel& voxel : result.voxels) voxel.cell += dx + (dy << CARVE_AXIS_BITS);  // in range: the box lies in the grid
+  const Eigen::Vector3i offset = grid.first * (1 << grid.levels);
+  if (!offset.isZero()) {
+    const std::uint32_t shift = static_cast<std::uint32_t>(offset.x()) | (static_cast<std::uint32_t>(offset.y()) << CARVE_AXIS_BITS) |
+                                (static_cast<std::uint32_t>(offset.z()) << (2 * CARVE_AXIS_BITS));
+    for (Voxel& voxel : result.voxels) voxel.cell += shift;  // no carry: the box lies in the grid
+  }
   return result;
 }
 

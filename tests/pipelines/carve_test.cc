@@ -297,15 +297,15 @@ TEST_F(CarveParity, ARenderedStudioFrameGivesTheSameVoxels) {
 
 // --- the capture volume that follows the subject -------------------------------------------
 
-// The subject travels across a 4 m room (one frame with the arms spread, one with nobody in the
-// room): the box that follows it carves exactly the room's voxels inside the box, on both
-// backends, and the box holds the whole body.
+// The subject travels across the biggest room the issue asks for, 6 m × 6 m × 2.5 m (one frame
+// with the arms spread, one with nobody in the room): the box that follows it carves exactly the
+// room's voxels inside the box, on both backends, and the box holds the whole body.
 class CarveFollow : public testing::VulkanTest {};
 
 TEST_F(CarveFollow, TheBoxThatFollowsTheSubjectHoldsTheBodyAndTheRoomsVoxels) {
   PIROUETTE_FRESH_SEED(seed);
   const body::BodyModel& model = body::BodyModel::builtin();
-  const vision::CaptureVolume room{{-2.0, -2.0, 0.0}, {2.0, 2.0, 2.2}};
+  const vision::CaptureVolume room{{-3.0, -3.0, 0.0}, {3.0, 3.0, 2.5}};
   io::StudioOptions studio_options;
   studio_options.seed = seed;
   const io::Studio studio(model, io::SubjectSurface::builtin(model), io::fitRig(io::Rig::load("paper4"), room, 4), studio_options);
@@ -319,10 +319,10 @@ TEST_F(CarveFollow, TheBoxThatFollowsTheSubjectHoldsTheBodyAndTheRoomsVoxels) {
   }
   Observation following = observation;
   following.follow = 2.4;
-  // Root x, y per frame, 0.28 m steps; NaN: the room is empty. Frame 4 spreads the arms (1.7 m
-  // fingertip to fingertip).
-  const std::vector<Eigen::Vector2d> path = {{-1.0, -0.9}, {-0.8, -0.7}, {-0.6, -0.5}, {-0.4, -0.3}, {-0.2, -0.1},
-                                            {0.0, 0.1},   {0.2, 0.3},   {kNaN, kNaN}, {0.9, 1.0},   {1.1, 1.2}};
+  // Root x, y per frame, 0.28 m steps; NaN: the room is empty (the subject comes back 3 m
+  // away). Frame 4 spreads the arms (1.7 m fingertip to fingertip).
+  const std::vector<Eigen::Vector2d> path = {{-2.0, -1.9}, {-1.8, -1.7}, {-1.6, -1.5}, {-1.4, -1.3}, {-1.2, -1.1},
+                                            {-1.0, -0.9}, {-0.8, -0.7}, {kNaN, kNaN}, {1.4, 1.5},   {1.6, 1.7}};
   CarveCpu cpu, cpu_following;
   CarveVulkan vulkan_following(sharedContext());
   HullCarver whole(cpu, studio.cameras(), observation), box(cpu_following, studio.cameras(), following),
@@ -344,7 +344,7 @@ TEST_F(CarveFollow, TheBoxThatFollowsTheSubjectHoldsTheBodyAndTheRoomsVoxels) {
     ASSERT_FALSE(reference.overflow);
     // The room's voxels inside the box this frame was carved on.
     const CarveGrid& carved = box.lastGrid();
-    const Eigen::Vector3i first = ((carved.origin - observation.grid.origin) / observation.grid.voxel).array().round().cast<int>();
+    const Eigen::Vector3i first = carved.first * (1 << carved.levels);
     const Eigen::Vector3i end = first + carved.coarse * (1 << carved.levels);
     std::vector<Voxel> inside_box;
     std::size_t body = 0, body_in_box = 0;
@@ -365,9 +365,8 @@ TEST_F(CarveFollow, TheBoxThatFollowsTheSubjectHoldsTheBodyAndTheRoomsVoxels) {
       EXPECT_GT(body, 1500u) << "frame " << frame;
       EXPECT_EQ(body_in_box, body) << "frame " << frame << ": the box holds the whole body";
     }
-    // The box lies on the room's lattice: the same cells; only float rounding of the shifted
-    // origin can tip a tie (0.5 % allowed, as between the backends).
-    EXPECT_TRUE(testing::matchesReferenceSet<Voxel>(inside_box, followed.voxels, cellOf, sameColour, 0.005)) << "frame " << frame;
+    // The box projects the room's own lattice points: the same voxels and colours, exactly.
+    EXPECT_TRUE(testing::matchesReferenceSet<Voxel>(inside_box, followed.voxels, cellOf, sameColour, 0.0)) << "frame " << frame;
     EXPECT_TRUE(testing::matchesReferenceSet<Voxel>(followed.voxels, device.voxels, cellOf, sameColour, 0.005)) << "frame " << frame;
   }
   // The box carves every frame but the first, the empty room and the frame after it.
