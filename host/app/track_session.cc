@@ -21,7 +21,7 @@ Eigen::Vector3d vector3(const nlohmann::json& j) { return {j.at(0).get<double>()
 // What carve::observe decides for a sequence, for cameras whose backgrounds were learned live.
 carve::Observation liveObservation(const io::Calibration& calibration, double voxel, LiveInput& live) {
   carve::Observation observation;
-  observation.volume = calibration.volume ? *calibration.volume : vision::jointlySeenVolume(calibration.cameras);
+  observation.volume = carve::carvedVolume(calibration.cameras, calibration.volume);
   observation.grid = carve::CarveGrid::fit(observation.volume, voxel);
   observation.foreground = std::move(live.foreground);
   observation.backgrounds = std::move(live.backgrounds);

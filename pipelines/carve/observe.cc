@@ -46,16 +46,17 @@ std::vector<vision::BackgroundModel> learnBackgrounds(const io::Sequence& sequen
 
 }  // namespace
 
+vision::CaptureVolume carvedVolume(const std::vector<vision::Camera>& cameras, const std::optional<vision::CaptureVolume>& given) {
+  if (given) return *given;
+  const vision::CaptureVolume volume = vision::jointlySeenVolume(cameras);
+  spdlog::info("no capture volume given: carving [{:.2f} {:.2f} {:.2f}]..[{:.2f} {:.2f} {:.2f}] m, what every camera sees",
+               volume.min.x(), volume.min.y(), volume.min.z(), volume.max.x(), volume.max.y(), volume.max.z());
+  return volume;
+}
+
 Observation observe(const io::Sequence& sequence, double voxel, ForegroundSource source) {
   Observation observation;
-  if (sequence.captureVolume()) {
-    observation.volume = *sequence.captureVolume();
-  } else {
-    observation.volume = vision::jointlySeenVolume(sequence.cameras());
-    spdlog::info("no capture volume given: carving [{:.2f} {:.2f} {:.2f}]..[{:.2f} {:.2f} {:.2f}] m, what every camera sees",
-                 observation.volume.min.x(), observation.volume.min.y(), observation.volume.min.z(), observation.volume.max.x(),
-                 observation.volume.max.y(), observation.volume.max.z());
-  }
+  observation.volume = carvedVolume(sequence.cameras(), sequence.captureVolume());
   observation.grid = CarveGrid::fit(observation.volume, voxel);
   if (source == ForegroundSource::kAuto)
     source = sequence.layout() == "parsec" && sequence.hasMasks() ? ForegroundSource::kSilhouettes : ForegroundSource::kBackground;

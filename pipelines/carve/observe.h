@@ -26,6 +26,10 @@ struct Observation {
   double follow = 0;
 };
 
+// The capture volume to carve: the one given (a sequence's meta.json, a calibration's), else the
+// floor area every camera sees, up to 2.5 m (logged).
+vision::CaptureVolume carvedVolume(const std::vector<vision::Camera>& cameras, const std::optional<vision::CaptureVolume>& given);
+
 // auto: the sequence's silhouettes when it has them (PARSEC FG masks, rendered masks are not
 // used: they are ground truth), else its background frames, else a temporal median.
 Observation observe(const io::Sequence& sequence, double voxel, ForegroundSource source = ForegroundSource::kAuto);
