@@ -89,8 +89,6 @@ bool isDark(const cv::Mat& image, const vision::BackgroundModel& background) {
 
 HullCarver::HullCarver(VoxelCarver& carver, const std::vector<vision::Camera>& cameras, const Observation& observation)
     : carver_(carver), cameras_(cameras), observation_(observation) {
-  if (!observation.silhouettes && observation.backgrounds.size() != cameras.size())
-    throw Error(fmt::format("carve: {} background models for {} cameras", observation.backgrounds.size(), cameras.size()));
   carver_.configure(cameras, observation.grid, observation.silhouettes ? nullptr : &observation.backgrounds);
 }
 
@@ -183,8 +181,8 @@ void HullCarver::followInto(const CarveResult& hull) {
     return v[v.size() / 2];
   };
   const CarveGrid& grid = observation_.grid;
-  const double finer = 1 << grid.levels, half = 0.5 * followCells();
   const int n = followCells();
+  const double finer = 1 << grid.levels, half = 0.5 * n;
   const auto first = [&](int median_voxel, int coarse) {
     return std::clamp(static_cast<int>(std::lround((median_voxel + 0.5) / finer - half)), 0, std::max(coarse - n, 0));
   };
