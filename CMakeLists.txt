@@ -51,6 +51,7 @@ add_library(pirouette_core STATIC
   host/body/bvh.cc
   host/body/choreography.cc
   host/body/kinematics.cc
+  host/body/point_fit.cc
   host/body/retarget.cc
   host/body/skeleton_map.cc
   host/body/take_table.cc
@@ -121,6 +122,7 @@ target_compile_definitions(pirouette_compute PRIVATE VULKAN_HPP_ENABLE_DYNAMIC_L
 # --- pirouette_tracking: particle filters, the per-frame tracker (no Vulkan header) ---------
 add_library(pirouette_tracking STATIC
   host/tracking/blob_observer.cc
+  host/tracking/pose_refiner.cc
   host/tracking/propagation.cc
   host/tracking/resample.cc
   host/tracking/tracker.cc

@@ -5,6 +5,7 @@ add_executable(pirouette_tests
   body/bvh_test.cc
   body/choreography_test.cc
   body/kinematics_test.cc
+  body/point_fit_test.cc
   body/retarget_test.cc
   core/gaussian_test.cc
   io/studio_test.cc
@@ -21,6 +22,7 @@ add_executable(pirouette_tests
   motion/vlmm_test.cc
   pipelines/blob_em_test.cc
   pipelines/carve_test.cc
+  tracking/pose_refiner_test.cc
   tracking/propagation_test.cc
   vision/appearance_test.cc
   pipelines/particle_kl_test.cc

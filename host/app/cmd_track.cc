@@ -36,6 +36,7 @@ struct TrackCli {
   double voxel = 0.02;
   double follow = 0;
   int em_iterations = tracking::ObserverOptions().em_iterations;
+  bool refine = tracking::TrackerOptions().refine_estimate;
   bool force = false;
   // --live
   std::vector<std::string> live;
@@ -59,6 +60,7 @@ TrackSessionOptions sessionOptions(const GlobalOptions& global, const TrackCli& 
   options.tracker.particles = cli.particles > 0 ? cli.particles : defaultParticles(options.tracker.filter);
   options.tracker.observation.voxel = cli.voxel;
   options.tracker.observation.em_iterations = cli.em_iterations;
+  options.tracker.refine_estimate = cli.refine;
   options.tracker.seed = global.seed;
   return options;
 }
@@ -225,6 +227,9 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
   track->add_option("--foreground", cli->foreground, "auto | silhouettes | background")->capture_default_str();
+  track->add_flag("--refine,!--no-refine", cli->refine,
+                  "Refine each frame's estimate by articulated EM on the voxels and move a tenth of the particles onto it "
+                  "(default); --no-refine: the estimate is the particles' weighted mean, as in the paper");
   track->add_option("--appearance", cli->appearance, "Start from this appearance model instead of learning one");
   track->add_flag("--force", cli->force, "Replace the track files in a non-empty output folder");
   track->add_option("--live", cli->live, "Track these sources as they come, one per camera of --calib: /dev/videoN or an index, a video, an image folder")

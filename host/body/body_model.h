@@ -40,10 +40,12 @@ struct BlobLayout {
   Eigen::Vector3d sigma = Eigen::Vector3d::Ones();  // along the bone, then two across it (m)
 };
 
-// A named point of the model: a segment's joint, or with at_end its bone's end.
+// A point of the model: a segment's joint, or with at_end its bone's end, moved by `offset`
+// (in the segment's frame; zero for the named points).
 struct ModelPoint {
   int segment = 0;
   bool at_end = false;
+  Eigen::Vector3d offset = Eigen::Vector3d::Zero();
 };
 
 class BodyModel {

@@ -55,7 +55,7 @@ std::vector<SegmentFrame> forwardKinematics(const BodyModel& model, const Eigen:
 
 Eigen::Vector3d pointPosition(const std::vector<SegmentFrame>& frames, const ModelPoint& point) {
   const SegmentFrame& frame = frames.at(point.segment);
-  return point.at_end ? frame.end : frame.joint;
+  return (point.at_end ? frame.end : frame.joint) + frame.rotation * point.offset;
 }
 
 Eigen::MatrixXd pointJacobian(const BodyModel& model, const Eigen::VectorXd& pose, std::span<const ModelPoint> points) {

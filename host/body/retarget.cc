@@ -7,6 +7,7 @@
 #include <fmt/format.h>
 
 #include "body/kinematics.h"
+#include "body/point_fit.h"
 #include "core/error.h"
 #include "core/random.h"
 #include "core/tree.h"
@@ -55,59 +56,6 @@ int mapIndex(const SkeletonMap& map, const std::string& point) {
   }
   return -1;
 }
-
-// Bounded Levenberg–Marquardt on Σ |p_i(q) − t_i|², projected onto the joint bounds.
-class IkSolver {
- public:
-  IkSolver(const BodyModel& model, std::vector<ModelPoint> points)
-      : model_(model), points_(std::move(points)), lower_(model.lowerBounds()), upper_(model.upperBounds()) {}
-
-  Eigen::VectorXd solve(Eigen::VectorXd q, const std::vector<Eigen::Vector3d>& targets, int max_iterations) const {
-    q = q.cwiseMax(lower_).cwiseMin(upper_);
-    Eigen::VectorXd r = residual(q, targets);
-    double cost = r.squaredNorm();
-    double lambda = 1e-3;
-    for (int it = 0; it < max_iterations; ++it) {
-      const Eigen::MatrixXd j = pointJacobian(model_, q, points_);
-      const Eigen::MatrixXd h = j.transpose() * j;
-      const Eigen::VectorXd g = j.transpose() * r;
-      bool improved = false;
-      for (int attempt = 0; attempt < 12 && !improved; ++attempt) {
-        Eigen::MatrixXd a = h;
-        a.diagonal() += lambda * (h.diagonal().array() + 1e-6).matrix();
-        const Eigen::VectorXd step = -a.ldlt().solve(g);
-        const Eigen::VectorXd candidate = (q + step).cwiseMax(lower_).cwiseMin(upper_);
-        const Eigen::VectorXd r_new = residual(candidate, targets);
-        const double cost_new = r_new.squaredNorm();
-        if (cost_new < cost) {
-          const double gain = cost - cost_new;
-          q = candidate;
-          r = r_new;
-          cost = cost_new;
-          lambda = std::max(lambda / 3.0, 1e-9);
-          improved = true;
-          if (gain < 1e-12 + 1e-9 * cost) return q;  // converged
-        } else {
-          lambda *= 4.0;
-        }
-      }
-      if (!improved) break;
-    }
-    return q;
-  }
-
-  Eigen::VectorXd residual(const Eigen::VectorXd& q, const std::vector<Eigen::Vector3d>& targets) const {
-    const auto frames = forwardKinematics(model_, q);
-    Eigen::VectorXd r(3 * points_.size());
-    for (std::size_t i = 0; i < points_.size(); ++i) r.segment<3>(3 * i) = pointPosition(frames, points_[i]) - targets[i];
-    return r;
-  }
-
- private:
-  const BodyModel& model_;
-  std::vector<ModelPoint> points_;
-  Eigen::VectorXd lower_, upper_;
-};
 
 // A first guess for a frame with no predecessor: the root at the pelvis target, facing the
 // way the hips say (the model's left is +X at yaw 0), every joint at rest.
@@ -168,8 +116,8 @@ class ColdFitter {
   const BodyModel& model_;
   const SkeletonMap& map_;
   std::vector<int> torso_index_;  // before torso_: filled while torso_ is built
-  IkSolver full_;
-  IkSolver torso_;
+  PointFitter full_;
+  PointFitter torso_;
 };
 
 // Linear interpolation of the mapped points at fractional source frame u.
@@ -266,7 +214,7 @@ Retargeted retarget(const BvhMotion& motion, const BodyModel& model, const Retar
   }
 
   const auto mapped = resolve(motion, map);
-  const IkSolver solver(out.subject, out.points);
+  const PointFitter solver(out.subject, out.points);
   const ColdFitter cold_fitter(out.subject, map, out.points);
   const int start = std::clamp(options.start_frame, 0, motion.frameCount() - 1);
   const double last = motion.frameCount() - 1 - start;  // in source frames

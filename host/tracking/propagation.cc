@@ -19,6 +19,12 @@ Propagator::Propagator(const motion::MotionModel& model, const body::BodyModel& 
     if (factors_.back().info() != Eigen::Success) throw Error("a cluster covariance is not positive definite");
     const Eigen::MatrixXd l = factors_.back().matrixL();
     log_norm_.push_back(-l.diagonal().array().log().sum() - 0.5 * c.mean.size() * std::log(2 * M_PI));
+    const int n = joints_;
+    const Eigen::LLT<Eigen::MatrixXd> angles(c.cov.topLeftCorner(n, n));
+    const Eigen::MatrixXd gain = angles.solve(c.cov.bottomLeftCorner(n, n).transpose()).transpose();
+    const Eigen::MatrixXd conditional = c.cov.bottomRightCorner(n, n) - gain * c.cov.bottomLeftCorner(n, n).transpose();
+    velocity_gain_.push_back(gain);
+    velocity_factor_.push_back(Eigen::LLT<Eigen::MatrixXd>(0.5 * (conditional + conditional.transpose())).matrixL());
   }
 }
 
@@ -61,8 +67,18 @@ void Propagator::propagate(Particle& particle, Rng& rng) const {
     auto velocities = particle.feature.tail(joints_);
     velocities += options_.attenuation * noise.tail(joints_);
     angles += velocities + options_.attenuation * noise.head(joints_);
-  } else {
+  } else if (options_.redraw_pose_on_switch) {
     particle.feature = model_.clusters[next].mean + model_.clusters[next].sqrt_cov * standardNormal(model_.dimension(), rng);
+    particle.state = model_.vlmm.next(particle.state, next);
+    particle.cluster = next;
+  } else {
+    const Eigen::VectorXd& mean = model_.clusters[next].mean;
+    auto angles = particle.feature.head(joints_);
+    auto velocities = particle.feature.tail(joints_);
+    velocities = mean.tail(joints_) + velocity_gain_[next] * (angles - mean.head(joints_)) +
+                 velocity_factor_[next] * standardNormal(joints_, rng);
+    const Eigen::VectorXd noise = model_.clusters[next].sqrt_cov * standardNormal(model_.dimension(), rng);
+    angles += velocities + options_.attenuation * noise.head(joints_);
     particle.state = model_.vlmm.next(particle.state, next);
     particle.cluster = next;
   }
@@ -78,6 +94,18 @@ Particle Propagator::sample(int cluster, const Global& global, Rng& rng) const {
   particle.cluster = cluster;
   particle.state = model_.vlmm.next(model_.vlmm.startState(), cluster);
   particle.feature = model_.clusters[cluster].mean + model_.clusters[cluster].sqrt_cov * standardNormal(model_.dimension(), rng);
+  clampAngles(particle.feature);
+  return particle;
+}
+
+Particle Propagator::sampleAt(int cluster, const Eigen::VectorXd& pose, Rng& rng) const {
+  Particle particle;
+  particle.global = pose.head<6>();
+  particle.cluster = cluster;
+  particle.state = model_.vlmm.next(model_.vlmm.startState(), cluster);
+  particle.feature = model_.clusters[cluster].mean;
+  particle.feature.head(joints_) = pose.tail(joints_);
+  particle.feature += options_.attenuation * model_.clusters[cluster].sqrt_cov * standardNormal(model_.dimension(), rng);
   clampAngles(particle.feature);
   return particle;
 }

@@ -9,7 +9,9 @@
 //     γ(q,k)) (motion_model.h explains the run-collapsed VLMM); "allows" = P(k'|q) at least
 //     `min_transition` of the likeliest way out, so a particle weighs a handful, not all;
 //   - same cluster: eq. 3, ẋ += λ·dẋ, x += ẋ + λ·dx with (dx, dẋ) = √Σ_k·N(0, I);
-//   - new cluster: X re-sampled from N(μ_k', Σ_k'), q advanced by τ(q, k');
+//   - new cluster: q advanced by τ(q, k'); the velocities drawn from N(ẋ; μ_k', Σ_k' | x), the
+//     new cluster's velocities given the particle's angles, and the angles stepped by them
+//     (the paper re-samples the whole of X from N(μ_k', Σ_k'): redraw_pose_on_switch);
 //   - the six global parameters: uniform noise of the given half-widths;
 //   - joint angles clamped into the body model's bounds.
 #include <array>
@@ -44,6 +46,11 @@ struct PropagationOptions {
   // sits on the boundary and the VLMM's prediction has no say; a small exponent lets the
   // prior choose among the clusters near X.
   double density_exponent = 1.0;
+  // A cluster change re-draws X from the new cluster whole (the paper), or keeps the angles
+  // and draws the velocities from the new cluster given them (the default): measured on CMU
+  // 60_12, a redrawn pose throws away the tracked one — the error rose from ~90 to ~250 mm on
+  // the frame after each recovery.
+  bool redraw_pose_on_switch = false;
 };
 
 class Propagator {
@@ -55,6 +62,9 @@ class Propagator {
   // A particle in cluster k (X drawn from it), q = the state after k from the start state,
   // the given global parameters.
   Particle sample(int cluster, const Global& global, Rng& rng) const;
+  // A particle in cluster k at the given pose: its angles moved as by one step of eq. 3 in k,
+  // its velocities k's mean plus that step's noise; q as for sample().
+  Particle sampleAt(int cluster, const Eigen::VectorXd& pose, Rng& rng) const;
   // The full pose vector (body_model.h) of a particle.
   Eigen::VectorXd pose(const Particle& particle) const;
   // The pose at a cluster's centre.
@@ -80,6 +90,8 @@ class Propagator {
   int joints_ = 0;
   Eigen::VectorXd lower_, upper_;
   std::vector<Eigen::LLT<Eigen::MatrixXd>> factors_;
+  // Per cluster, ẋ | x ~ N(μ_ẋ + A (x − μ_x), L Lᵀ): A and L.
+  std::vector<Eigen::MatrixXd> velocity_gain_, velocity_factor_;
   std::vector<double> log_norm_;
 };
 

@@ -10,6 +10,7 @@
 #include "core/error.h"
 #include "core/log.h"
 #include "core/parallel.h"
+#include "tracking/pose_refiner.h"
 #include "tracking/resample.h"
 
 namespace pirouette::tracking {
@@ -75,7 +76,7 @@ void Tracker::search(const Voxels& voxels, FrameEstimate& out) {
   centroid /= static_cast<double>(voxels.size());
   const int headings = std::max(options_.search_headings, 1);
   std::vector<Eigen::VectorXd> poses;
-  std::vector<std::pair<int, Global>> origins;  // cluster, global parameters per hypothesis
+  std::vector<int> clusters;  // per hypothesis
   for (int k = 0; k < static_cast<int>(model_.clusters.size()); ++k) {
     for (int j = 0; j < headings; ++j) {
       Global global = Global::Zero();
@@ -84,25 +85,54 @@ void Tracker::search(const Voxels& voxels, FrameEstimate& out) {
       const Eigen::Vector3d centre = blobCentroid(observer_.appearance().place(body::forwardKinematics(subject_, pose)));
       global.head<3>() = centroid - centre;
       poses.push_back(propagator_.clusterPose(k, global));
-      origins.push_back({k, global});
+      clusters.push_back(k);
     }
   }
-  std::vector<double> scores;
-  const BlobFit best = observer_.fit(poses, &scores);
-  // Bias toward the best fits by rank (scale-free): weight halves every 2 ranks.
-  std::vector<int> order(scores.size());
+  std::vector<StartOutcome> outcomes;
+  BlobFit best = observer_.fit(poses, &outcomes);
+  std::vector<int> order(poses.size());
   std::iota(order.begin(), order.end(), 0);
-  std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return scores[a] > scores[b]; });
-  std::vector<double> rank_scores(scores.size());
-  for (std::size_t r = 0; r < order.size(); ++r) rank_scores[order[r]] = -0.35 * static_cast<double>(r);
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return outcomes[a].score > outcomes[b].score; });
+  // The best starts are cluster centres placed by the hull's centroid, and a centre's angles are
+  // not the subject's. Refined (pose_refiner.h), they stand where the voxels say, and their
+  // likelihoods — blobs held on the skeleton — rank them better than blob EM's scores do (on
+  // CMU 60_12 frame 0 the best score went to a start facing backwards, the best L to one 6° off).
+  const int refined = options_.refine.rounds > 0 ? std::min<int>(options_.refine_starts, static_cast<int>(poses.size())) : 0;
+  std::vector<double> likelihood(refined);
+  if (refined > 0) {
+    const PoseRefiner refiner(subject_, appearance(), voxels, options_.refine);
+    parallelFor(refined, [&](std::size_t begin, std::size_t end) {
+      for (std::size_t r = begin; r < end; ++r) {
+        poses[order[r]] = refiner.refine(poses[order[r]]);
+        likelihood[r] = refiner.logLikelihood(poses[order[r]]);
+      }
+    }, 1);
+    std::vector<int> by_likelihood(refined);
+    std::iota(by_likelihood.begin(), by_likelihood.end(), 0);
+    std::stable_sort(by_likelihood.begin(), by_likelihood.end(), [&](int a, int b) { return likelihood[a] > likelihood[b]; });
+    const std::vector<int> top(order.begin(), order.begin() + refined);
+    for (int r = 0; r < refined; ++r) order[r] = top[by_likelihood[r]];
+    best = observer_.fit({poses[order[0]]});
+  }
+  // Bias toward the best starts by rank (scale-free): weight halves every 2 ranks.
+  std::vector<double> rank_scores(poses.size());
+  std::vector<bool> is_refined(poses.size(), false);
+  for (std::size_t r = 0; r < order.size(); ++r) {
+    rank_scores[order[r]] = -0.35 * static_cast<double>(r);
+    is_refined[order[r]] = static_cast<int>(r) < refined;
+  }
   const std::vector<int> picks = recoveryClusters(rank_scores, options_.particles, 0.1, rng_);
   particles_.clear();
   const double heading_step = M_PI / headings;
   for (const int h : picks) {
-    Global global = origins[h].second;
+    if (is_refined[h]) {
+      particles_.push_back(propagator_.sampleAt(clusters[h], poses[h], rng_));
+      continue;
+    }
+    Global global = poses[h].head<6>();
     for (int i = 0; i < 3; ++i) global[i] += rng_.uniform(-0.05, 0.05);
     global[3] = wrapAngle(global[3] + rng_.uniform(-heading_step, heading_step));
-    particles_.push_back(propagator_.sample(origins[h].first, global, rng_));
+    particles_.push_back(propagator_.sample(clusters[h], global, rng_));
   }
   out.observed = best.blobs;
   out.log_likelihood = best.log_likelihood;
@@ -171,7 +201,7 @@ void Tracker::evaluate(const std::vector<ColourBlob>& observed, int layer_count,
   }
 }
 
-void Tracker::estimate(FrameEstimate& out) {
+void Tracker::estimate(const Voxels& voxels, FrameEstimate& out) {
   const int size = subject_.poseSize();
   Eigen::VectorXd mean = Eigen::VectorXd::Zero(size);
   double yaw_sin = 0, yaw_cos = 0;
@@ -184,6 +214,7 @@ void Tracker::estimate(FrameEstimate& out) {
     if (weights_[p] > weights_[heaviest]) heaviest = p;
   }
   mean[3] = std::atan2(yaw_sin, yaw_cos);
+  if (options_.refine_estimate) mean = PoseRefiner(subject_, appearance(), voxels, options_.refine).refine(mean);
   out.pose = mean;
   out.cluster = particles_[heaviest].cluster;
   out.state = particles_[heaviest].state;
@@ -191,6 +222,17 @@ void Tracker::estimate(FrameEstimate& out) {
   last_pose_ = mean;
   last_cluster_ = out.cluster;
   last_state_ = out.state;
+}
+
+void Tracker::moveToEstimate(const Eigen::VectorXd& pose) {
+  if (options_.estimate_share <= 0) return;
+  const auto every = static_cast<std::size_t>(std::max(1.0, std::round(1 / options_.estimate_share)));
+  const int joints = static_cast<int>(subject_.dofs().size());
+  // After resampling the particles are in no order, so every k-th is a fair draw.
+  for (std::size_t p = 0; p < particles_.size(); p += every) {
+    particles_[p].global = pose.head<6>();
+    particles_[p].feature.head(joints) = pose.tail(joints);
+  }
 }
 
 void Tracker::resample() {
@@ -250,8 +292,9 @@ FrameEstimate Tracker::step(const Voxels& voxels) {
   }
   evaluate(out.observed, options_.filter == FilterKind::kAnnealed ? options_.layers : 1, out);
   out.timings.push_back({"evaluate", watch.lap() * 1e3});
-  estimate(out);
+  estimate(voxels, out);
   resample();
+  if (options_.refine_estimate) moveToEstimate(out.pose);
   out.timings.push_back({"resample", watch.lap() * 1e3});
   tracking_ = ever_tracked_ = true;
   if (options_.appearance_frames > 0 && !appearance().learned()) {

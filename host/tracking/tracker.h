@@ -16,11 +16,14 @@
 // Which fit becomes G, and the failure test: blob_observer.h.
 //
 // Initialisation and recovery, without ground truth (§5.3): blob EM from every cluster's
-// centre pose at several headings around the hull's centroid; the particles are spread over
-// the clusters with a bias toward the best fits, and their VLMM states reset.
+// centre pose at several headings around the hull's centroid; the best starts are refined by
+// articulated EM (pose_refiner.h) and ranked by their likelihood; the particles are spread
+// over the starts with a bias toward the best, and their VLMM states reset.
 //
 // The estimate: the weighted mean of the particles (yaw averaged on the circle) — the weights
-// are tempered to a fixed effective sample size, which keeps them on one mode in practice.
+// are tempered to a fixed effective sample size, which keeps them on one mode in practice —
+// then refined by articulated EM on the frame's voxels, and a share of the particles moved
+// onto it (refine_estimate; the paper stops at the mean).
 #include <cstdint>
 #include <memory>
 #include <vector>
@@ -34,6 +37,7 @@
 #include "pipelines/blob_em/blob_em.h"
 #include "pipelines/particle_kl/particle_kl.h"
 #include "tracking/blob_observer.h"
+#include "tracking/pose_refiner.h"
 #include "tracking/propagation.h"
 #include "vision/appearance.h"
 
@@ -52,6 +56,14 @@ struct TrackerOptions {
   ObserverOptions observation;  // blob EM, the failure test, the voxel size
   int hypotheses = 4;           // blob EM per frame: the estimate + VLMM predictions
   int search_headings = 8;      // initialisation/recovery: headings per cluster
+  // Initialisation/recovery: the best starts refined by articulated EM (pose_refiner.h).
+  int refine_starts = 8;
+  RefineOptions refine;
+  // The estimate refined by articulated EM too, and a share of the particles moved onto it.
+  // Measured on CMU 60_12, frames 0–39: VLMM max-joint error 143 → 97 mm, CONDENSATION
+  // 124 → 94 mm (the refinement alone: 134 and 124 mm).
+  bool refine_estimate = true;
+  double estimate_share = 0.1;
   double survival = 0.1;        // ρ: tempered weights keep ρ·N effective particles
   double max_beta = 200;
   int appearance_frames = 8;    // frames collected before the appearance is learned; 0: never
@@ -87,7 +99,10 @@ class Tracker {
   void search(const Voxels& voxels, FrameEstimate& out);
   void propagateAll();
   void evaluate(const std::vector<ColourBlob>& observed, int layer_count, FrameEstimate& out);
-  void estimate(FrameEstimate& out);
+  void estimate(const Voxels& voxels, FrameEstimate& out);
+  // Moves options_.estimate_share of the (resampled) particles to the pose, keeping their
+  // velocities, clusters and VLMM states.
+  void moveToEstimate(const Eigen::VectorXd& pose);
   void resample();
 
   body::BodyModel subject_;

@@ -183,6 +183,12 @@ std::vector<ColourBlob> AppearanceModel::place(const std::vector<body::SegmentFr
   return out;
 }
 
+std::vector<body::ModelPoint> AppearanceModel::centres() const {
+  std::vector<body::ModelPoint> points;
+  for (std::size_t i = 0; i < blobs_.size(); ++i) points.push_back({blobs_[i].segment, false, local_mean_[i]});
+  return points;
+}
+
 void AppearanceModel::placeShapes(const std::vector<body::SegmentFrame>& frames, std::span<Blob> out) const {
   for (std::size_t i = 0; i < blobs_.size(); ++i) {
     const body::SegmentFrame& frame = frames[blobs_[i].segment];

@@ -64,6 +64,8 @@ class AppearanceModel {
 
   // The blobs in the world for segment frames from forward kinematics.
   std::vector<ColourBlob> place(const std::vector<body::SegmentFrame>& frames) const;
+  // The blobs' centres as points of the body model, for fitting a pose to blobs.
+  std::vector<body::ModelPoint> centres() const;
   // Spatial part only, into `out` (size() entries): the particle evaluation's inner loop.
   void placeShapes(const std::vector<body::SegmentFrame>& frames, std::span<Blob> out) const;
 

@@ -29,6 +29,7 @@ std::vector<ModelPoint> allPoints(const BodyModel& model) {
   for (std::size_t s = 0; s < model.segments().size(); ++s) {
     points.push_back({static_cast<int>(s), false});
     points.push_back({static_cast<int>(s), true});
+    points.push_back({static_cast<int>(s), false, Eigen::Vector3d(0.03, -0.05, 0.11)});  // off the bone, as a blob centre
   }
   return points;
 }

@@ -1,0 +1,33 @@
+#pragma once
+// Fitting a pose to target positions of model points (inverse kinematics): bounded
+// Levenberg–Marquardt on Σ_i |W_i (p_i(q) − t_i)|², each step projected onto the joint bounds,
+// with the analytic Jacobian of kinematics.h. W_i is a 3×3 weight per point (identity when none
+// are given): the retargeting fits joints to mocap markers with W = I, the tracker fits its blob
+// centres to the observed blobs with W = √α·Σ_g^(−½), the mean term of D_KL(F‖G).
+#include <span>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "body/body_model.h"
+
+namespace pirouette::body {
+
+class PointFitter {
+ public:
+  PointFitter(const BodyModel& model, std::vector<ModelPoint> points);
+
+  // From q, at most `max_iterations` accepted or rejected LM steps; stops when a step gains
+  // less than a billionth of the cost. `weights`: empty, or one per point.
+  Eigen::VectorXd solve(Eigen::VectorXd q, const std::vector<Eigen::Vector3d>& targets, int max_iterations,
+                        std::span<const Eigen::Matrix3d> weights = {}) const;
+  Eigen::VectorXd residual(const Eigen::VectorXd& q, const std::vector<Eigen::Vector3d>& targets,
+                           std::span<const Eigen::Matrix3d> weights = {}) const;
+
+ private:
+  const BodyModel& model_;
+  std::vector<ModelPoint> points_;
+  Eigen::VectorXd lower_, upper_;
+};
+
+}  // namespace pirouette::body

@@ -1,0 +1,55 @@
+#pragma once
+// Articulated EM: the pose q that best explains a frame's voxels by the appearance model's
+// blobs placed at q, L(q) = Σ_i ln(Σ_j π_j N(x_i; μ_j(q), Σ_j(q)) N(c_i; ν_j, Λ_j) + π₀ u).
+//
+// Why: the search's starts are cluster centres placed by the hull's centroid, and a centre's
+// angles are not the subject's; blob EM from such a start moves the blobs, not the pose, and
+// the particles seeded there inherit its error (on CMU 60_12 the pelvis 10 cm low, and the
+// appearance learned at those poses kept it there). Here the blobs stay on the skeleton.
+//
+// One round: the E-step's responsibilities r_ij at q; the M-step fits q to each blob's voxel
+// mean x̄_j = Σ_i r_ij x_i / N_j by minimising Σ_j N_j |x̄_j − μ_j(q)|² in the metric Σ_j(q)⁻¹
+// (body/point_fit.h, a few LM steps); then, because EM crawls where blobs overlap (~5 mm of
+// a 10 cm offset per round), the step is stretched ×2, ×4 while L grows (monotone: ×1 is
+// kept unless a longer step is better). CPU, on at most `max_voxels` of the frame's voxels
+// taken evenly.
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "body/body_model.h"
+#include "tracking/blob_observer.h"
+#include "vision/appearance.h"
+
+namespace pirouette::tracking {
+
+struct RefineOptions {
+  int rounds = 10;
+  int steps = 5;              // LM steps per M-step
+  int max_voxels = 3000;
+  double outlier_weight = 0.05;
+};
+
+class PoseRefiner {
+ public:
+  PoseRefiner(const body::BodyModel& subject, const vision::AppearanceModel& appearance, const Voxels& voxels,
+              RefineOptions options);
+
+  Eigen::VectorXd refine(Eigen::VectorXd pose) const;
+  // L(q) per voxel used.
+  double logLikelihood(const Eigen::VectorXd& pose) const;
+
+ private:
+  struct Placed;
+  Placed place(const Eigen::VectorXd& pose) const;
+  // L at the placed blobs; with `means`/`counts`, also the E-step's x̄_j and N_j.
+  double expect(const Placed& placed, std::vector<Eigen::Vector3d>* means, std::vector<double>* counts) const;
+
+  const body::BodyModel& subject_;
+  const vision::AppearanceModel& appearance_;
+  RefineOptions options_;
+  std::vector<Eigen::Vector3d> positions_, colours_;
+  double log_outlier_ = 0;
+};
+
+}  // namespace pirouette::tracking
