@@ -77,7 +77,7 @@ Presence BlobObserver::load(const Voxels& voxels) {
   return Presence::kBody;
 }
 
-BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector<StartOutcome>* outcomes, int iterations) {
+BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector<double>* scores) {
   if (voxels_ == nullptr) throw Error("blob EM before any voxels were loaded");
   if (poses.empty()) throw Error("blob EM needs at least one hypothesis");
   const auto blobs = static_cast<std::uint32_t>(appearance_.size());
@@ -105,9 +105,7 @@ BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector
       fitter_.initialBlob(h, b) = blob_em::packBlob(blob);
     }
   }
-  blob_em::FitOptions fit_options = fit_options_;
-  if (iterations > 0) fit_options.iterations = static_cast<std::uint32_t>(iterations);
-  const blob_em::BlobFitResult& results = fitter_.run(fit_options);
+  const blob_em::BlobFitResult& results = fitter_.run(fit_options_);
   // How far EM had to pull each hypothesis' blobs: D_KL(F_h‖G_h) of eq. 6.
   std::vector<double> divergence(hypotheses);
   for (std::uint32_t h = 0; h < hypotheses; ++h) {
@@ -131,21 +129,7 @@ BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector
     score[h] = explains && std::isfinite(divergence[h]) ? -divergence[h] : -INFINITY;
   }
   const auto best = static_cast<std::uint32_t>(std::max_element(score.begin(), score.end()) - score.begin());
-  if (outcomes) {
-    outcomes->assign(hypotheses, {});
-    for (std::uint32_t h = 0; h < hypotheses; ++h) {
-      (*outcomes)[h].score = score[h];
-      Eigen::Vector3d moved = Eigen::Vector3d::Zero();
-      double total = 0;
-      for (std::uint32_t b = 0; b < blobs; ++b) {
-        const double w = starts[h][b].weight;
-        moved += w * (results.hypotheses[h].blobs[b].shape.mean - starts[h][b].shape.mean);
-        total += w;
-      }
-      (*outcomes)[h].shift = moved / total;
-      (*outcomes)[h].blobs = results.hypotheses[h].blobs;
-    }
-  }
+  if (scores) *scores = score;
   const double log_likelihood = results.hypotheses[best].log_likelihood_per_voxel;
   return {results.hypotheses[best].blobs, log_likelihood, log_likelihood - single_, divergence[best], static_cast<int>(best)};
 }

@@ -63,15 +63,6 @@ struct ObserverOptions {
 enum class Presence { kBody, kTooFewVoxels, kTooMuchHull, kCameraDark };
 std::string toString(Presence presence);
 
-// What blob EM made of one start: its score for the choice of G, and how far it moved the blobs.
-struct StartOutcome {
-  double score = 0;  // −D_KL(F_h‖G_h); −∞ when the fit explains the voxels too poorly
-  // The weighted mean of the fitted blobs' means minus the start's: where the voxels say the
-  // start's body lies, relative to where it was put.
-  Eigen::Vector3d shift = Eigen::Vector3d::Zero();
-  std::vector<ColourBlob> blobs;  // the fit, in model-blob order
-};
-
 struct BlobFit {
   std::vector<ColourBlob> blobs;  // G, in model-blob order
   double log_likelihood = 0;      // per voxel
@@ -88,9 +79,9 @@ class BlobObserver {
 
   // Takes a frame's voxels for the fits that follow; `voxels` must outlive them.
   Presence load(const Voxels& voxels);
-  // Blob EM from the given poses, the fit chosen as above; `outcomes` gets every start's.
-  // `iterations` > 0 overrides the options' for this fit.
-  BlobFit fit(const std::vector<Eigen::VectorXd>& poses, std::vector<StartOutcome>* outcomes = nullptr, int iterations = 0);
+  // Blob EM from the given poses, the fit chosen as above; `scores` gets every hypothesis'
+  // −D_KL(F_h‖G_h), −∞ for those that explain the voxels too poorly.
+  BlobFit fit(const std::vector<Eigen::VectorXd>& poses, std::vector<double>* scores = nullptr);
   // The failure test: the mixture explains the hull no better than one blob, or every start
   // was wrong.
   bool lost(const BlobFit& fit) const { return !lostReason(fit).empty(); }

@@ -88,11 +88,11 @@ void Tracker::search(const Voxels& voxels, FrameEstimate& out) {
       clusters.push_back(k);
     }
   }
-  std::vector<StartOutcome> outcomes;
-  BlobFit best = observer_.fit(poses, &outcomes);
+  std::vector<double> scores;
+  BlobFit best = observer_.fit(poses, &scores);
   std::vector<int> order(poses.size());
   std::iota(order.begin(), order.end(), 0);
-  std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return outcomes[a].score > outcomes[b].score; });
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return scores[a] > scores[b]; });
   // The best starts are cluster centres placed by the hull's centroid, and a centre's angles are
   // not the subject's. Refined (pose_refiner.h), they stand where the voxels say, and their
   // likelihoods — blobs held on the skeleton — rank them better than blob EM's scores do (on
