@@ -73,10 +73,10 @@ class CliTrack : public ::testing::Test {
   static inline std::filesystem::path dir_;
 };
 
-// The accuracy bounds are what the tracker reaches today with some margin — measured 200 mm
-// average max-joint and 75 mm mean-joint error on lavapipe (closing note of the blobs issue) —
-// not the paper's 13 mm: they guard against regressions and against a tracker that is not on
-// the body at all (the rest pose at the origin scores > 700 mm here). On an ordinary sequence a
+// The accuracy bounds are what the tracker reaches today with some margin — measured 120 mm
+// average max-joint and 54 mm mean-joint error on lavapipe — not the paper's 13 mm: they guard
+// against regressions and against a tracker that is not on the body at all (the rest pose at
+// the origin scores > 700 mm here). On an ordinary sequence a
 // frame may still be lost when every blob EM start was wrong (the estimate drifted off), but the
 // search finds the body again in that same frame.
 TEST_F(CliTrack, TracksTheTestPhraseWithoutGroundTruthAndScoresIt) {
@@ -93,8 +93,8 @@ TEST_F(CliTrack, TracksTheTestPhraseWithoutGroundTruthAndScoresIt) {
   }
   const auto scored = runCli("eval " + d + "/out " + d + "/seq");
   ASSERT_EQ(scored.exit_code, 0) << scored.err;
-  EXPECT_LT(summaryValue(scored.out, "max_joint_mm_avg"), 320) << scored.out;
-  EXPECT_LT(summaryValue(scored.out, "mean_joint_mm_avg"), 120) << scored.out;
+  EXPECT_LT(summaryValue(scored.out, "max_joint_mm_avg"), 200) << scored.out;
+  EXPECT_LT(summaryValue(scored.out, "mean_joint_mm_avg"), 80) << scored.out;
   EXPECT_LE(summaryValue(scored.out, "lost_frames"), kFrames / 10) << scored.out;
   EXPECT_TRUE(std::filesystem::exists(dir_ / "out" / "error.png"));
   EXPECT_TRUE(std::filesystem::exists(dir_ / "out" / "report.json"));
@@ -145,11 +145,10 @@ TEST_F(CliTrack, AJumpCutIsFlagged) {
 }
 
 // What recovering from the cut means: within kRecoveryFrames frames the error is back to that of
-// ordinary tracking (the bound of the first test). DISABLED because it fails today: the search
-// after the cut finds blobs that fit the hull (so the frames say "recovered") and the right
-// place, but not the heading or the forward lean (the search starts upright), and the error
-// stays at 600–950 mm max-joint for the rest of the take (measured on lavapipe, 2 runs).
-TEST_F(CliTrack, DISABLED_AfterAJumpCutTheErrorReturnsToOrdinaryTracking) {
+// ordinary tracking (the bound of the first test). Measured on lavapipe: 136 mm average
+// max-joint after the recovery. (Before the search refined its starts by articulated EM it
+// found the place but not the heading or the forward lean, and stayed at 600–950 mm.)
+TEST_F(CliTrack, AfterAJumpCutTheErrorReturnsToOrdinaryTracking) {
   const std::string out = (dir_ / "cut_out_scored").string(), seq = (dir_ / "cut").string();
   ASSERT_EQ(runCli("track " + seq + " --model " + dir_.string() + "/model.motion -o " + out).exit_code, 0);
   ASSERT_EQ(runCli("eval " + out + " " + seq).exit_code, 0);
@@ -161,7 +160,7 @@ TEST_F(CliTrack, DISABLED_AfterAJumpCutTheErrorReturnsToOrdinaryTracking) {
     if (per_frame.at("frame")[i].get<int>() >= kCut + kRecoveryFrames) sum += per_frame.at("max_mm")[i].get<double>(), ++count;
   }
   ASSERT_GT(count, 0);
-  EXPECT_LT(sum / count, 320) << "average max-joint error after the recovery";
+  EXPECT_LT(sum / count, 200) << "average max-joint error after the recovery";
 }
 
 // --view shows the frames in the viewer's window as they are tracked (under Xvfb here) and
