@@ -293,6 +293,7 @@ FrameEstimate Tracker::step(const Voxels& voxels) {
   evaluate(out.observed, options_.filter == FilterKind::kAnnealed ? options_.layers : 1, out);
   out.timings.push_back({"evaluate", watch.lap() * 1e3});
   estimate(voxels, out);
+  out.timings.push_back({"estimate", watch.lap() * 1e3});  // the weighted mean and its refinement
   resample();
   if (options_.refine_estimate) moveToEstimate(out.pose);
   out.timings.push_back({"resample", watch.lap() * 1e3});

@@ -197,7 +197,7 @@ TEST_F(CliTrack, BenchTrackReportsEveryStageOnBothBackends) {
     EXPECT_EQ(report.at(backend)[1].at("particles"), 80);
     for (const auto& run : report.at(backend)) {
       EXPECT_EQ(run.at("frames"), 3);
-      for (const char* stage : {"hull", "search", "blob_em", "propagate", "evaluate", "resample"})
+      for (const char* stage : {"hull", "search", "blob_em", "propagate", "evaluate", "estimate", "resample"})
         EXPECT_TRUE(run.at("stages").contains(stage)) << backend << " " << stage;
       EXPECT_GT(run.at("fps").get<double>(), 0);
       // Vulkan: at least the hull, blob EM and particle KL submissions on an ordinary frame, each
