@@ -70,6 +70,29 @@ Tracker::Tracker(body::BodyModel subject, const motion::MotionModel& model, visi
   last_pose_ = subject_.restPose();
 }
 
+// The best starts are cluster centres placed by the hull's centroid, and a centre's angles are
+// not the subject's. Refined (pose_refiner.h), they stand where the voxels say, and their
+// likelihoods — blobs held on the skeleton — rank them better than blob EM's scores do (on CMU
+// 60_12 frame 0 the best score went to a start facing backwards, the best L to one 6° off).
+int Tracker::refineBestStarts(const Voxels& voxels, std::vector<Eigen::VectorXd>& poses, std::vector<int>& order) const {
+  const int refined = options_.refine.rounds > 0 ? std::min<int>(options_.refine_starts, static_cast<int>(poses.size())) : 0;
+  if (refined == 0) return 0;
+  const PoseRefiner refiner(subject_, appearance(), voxels, options_.refine);
+  std::vector<double> likelihood(refined);
+  parallelFor(refined, [&](std::size_t begin, std::size_t end) {
+    for (std::size_t r = begin; r < end; ++r) {
+      poses[order[r]] = refiner.refine(poses[order[r]]);
+      likelihood[r] = refiner.logLikelihood(poses[order[r]]);
+    }
+  }, 1);
+  std::vector<int> by_likelihood(refined);
+  std::iota(by_likelihood.begin(), by_likelihood.end(), 0);
+  std::stable_sort(by_likelihood.begin(), by_likelihood.end(), [&](int a, int b) { return likelihood[a] > likelihood[b]; });
+  const std::vector<int> top(order.begin(), order.begin() + refined);
+  for (int r = 0; r < refined; ++r) order[r] = top[by_likelihood[r]];
+  return refined;
+}
+
 void Tracker::search(const Voxels& voxels, FrameEstimate& out) {
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
   for (const Eigen::Vector3f& p : voxels.positions) centroid += p.cast<double>();
@@ -93,27 +116,8 @@ void Tracker::search(const Voxels& voxels, FrameEstimate& out) {
   std::vector<int> order(poses.size());
   std::iota(order.begin(), order.end(), 0);
   std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return scores[a] > scores[b]; });
-  // The best starts are cluster centres placed by the hull's centroid, and a centre's angles are
-  // not the subject's. Refined (pose_refiner.h), they stand where the voxels say, and their
-  // likelihoods — blobs held on the skeleton — rank them better than blob EM's scores do (on
-  // CMU 60_12 frame 0 the best score went to a start facing backwards, the best L to one 6° off).
-  const int refined = options_.refine.rounds > 0 ? std::min<int>(options_.refine_starts, static_cast<int>(poses.size())) : 0;
-  std::vector<double> likelihood(refined);
-  if (refined > 0) {
-    const PoseRefiner refiner(subject_, appearance(), voxels, options_.refine);
-    parallelFor(refined, [&](std::size_t begin, std::size_t end) {
-      for (std::size_t r = begin; r < end; ++r) {
-        poses[order[r]] = refiner.refine(poses[order[r]]);
-        likelihood[r] = refiner.logLikelihood(poses[order[r]]);
-      }
-    }, 1);
-    std::vector<int> by_likelihood(refined);
-    std::iota(by_likelihood.begin(), by_likelihood.end(), 0);
-    std::stable_sort(by_likelihood.begin(), by_likelihood.end(), [&](int a, int b) { return likelihood[a] > likelihood[b]; });
-    const std::vector<int> top(order.begin(), order.begin() + refined);
-    for (int r = 0; r < refined; ++r) order[r] = top[by_likelihood[r]];
-    best = observer_.fit({poses[order[0]]});
-  }
+  const int refined = refineBestStarts(voxels, poses, order);
+  if (refined > 0) best = observer_.fit({poses[order[0]]});
   // Bias toward the best starts by rank (scale-free): weight halves every 2 ranks.
   std::vector<double> rank_scores(poses.size());
   std::vector<bool> is_refined(poses.size(), false);

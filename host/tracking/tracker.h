@@ -97,6 +97,9 @@ class Tracker {
 
  private:
   void search(const Voxels& voxels, FrameEstimate& out);
+  // Refines the first refine_starts of `poses` in `order` and puts them first in `order`, best
+  // likelihood first; returns how many.
+  int refineBestStarts(const Voxels& voxels, std::vector<Eigen::VectorXd>& poses, std::vector<int>& order) const;
   void propagateAll();
   void evaluate(const std::vector<ColourBlob>& observed, int layer_count, FrameEstimate& out);
   void estimate(const Voxels& voxels, FrameEstimate& out);
