@@ -3,6 +3,7 @@
 #include <cmath>
 #include <numeric>
 
+#include <Eigen/Eigenvalues>
 #include <gtest/gtest.h>
 
 #include "body/body_model.h"
@@ -119,6 +120,55 @@ TEST(Propagation, TransitionsFollowEquationTwo) {
     chi2 += (counts[k] - e) * (counts[k] - e) / e;
   }
   EXPECT_LT(chi2, 18.4) << "χ² with 2 degrees of freedom; 18.4 is its 99.99 % quantile";
+}
+
+// A cluster change keeps the particle's angles and draws its velocities from the new cluster
+// given them: with ẋ₀ correlated ρ with x₀ in the new cluster, E[ẋ₀] = μ_ẋ₀ + ρ (x₀ − μ_x₀) and
+// Var[ẋ₀] = σ²(1 − ρ²); the paper's rule (redraw_pose_on_switch) redraws the angles too.
+TEST(Propagation, AClusterChangeDrawsVelocitiesGivenTheAngles) {
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const int j = static_cast<int>(body.dofs().size());
+  const Eigen::VectorXd centre = midRange(body);
+  const double sd = 0.1, rho = 0.8;
+  Eigen::VectorXd next_mean = centre;
+  next_mean[j] = 0.05;  // ẋ₀
+  motion::MotionModel model = handModel({centre, next_mean}, sd, 0.0, {0, 1, 0, 1, 0, 1, 0, 1});
+  motion::Cluster& next = model.clusters[1];
+  next.cov(0, j) = next.cov(j, 0) = rho * sd * sd;
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eigen(next.cov);
+  next.sqrt_cov = eigen.eigenvectors() * eigen.eigenvalues().cwiseSqrt().asDiagonal() * eigen.eigenvectors().transpose();
+  Particle from;
+  from.feature = centre;
+  from.feature[0] += 0.2;
+  from.cluster = 0;
+  from.state = model.vlmm.next(model.vlmm.startState(), 0);
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  constexpr int kDraws = 4000;
+  for (const bool redraw : {false, true}) {
+    PropagationOptions options;
+    options.redraw_pose_on_switch = redraw;
+    const Propagator propagator(model, body, options);
+    double sum = 0, squares = 0, angle_shift = 0;
+    for (int n = 0; n < kDraws; ++n) {
+      Particle p = from;
+      propagator.propagate(p, rng);
+      ASSERT_EQ(p.cluster, 1);
+      sum += p.feature[j], squares += p.feature[j] * p.feature[j];
+      angle_shift += p.feature[0] - from.feature[0];
+    }
+    const double mean = sum / kDraws, variance = squares / kDraws - mean * mean;
+    if (redraw) {
+      EXPECT_NEAR(mean, 0.05, 5 * sd / std::sqrt(kDraws));
+      EXPECT_NEAR(angle_shift / kDraws, -0.2, 5 * sd / std::sqrt(kDraws));  // x₀ redrawn around the centre
+    } else {
+      const double conditional_sd = sd * std::sqrt(1 - rho * rho);
+      EXPECT_NEAR(mean, 0.05 + rho * 0.2, 5 * conditional_sd / std::sqrt(kDraws));
+      EXPECT_NEAR(variance, conditional_sd * conditional_sd, 0.15 * conditional_sd * conditional_sd);
+      // x₀ moved by one step of its velocity, not redrawn around the new centre.
+      EXPECT_NEAR(angle_shift / kDraws, 0.05 + rho * 0.2, 5 * sd / std::sqrt(kDraws));
+    }
+  }
 }
 
 TEST(Propagation, PredictedClustersAreTheMostLikelyNext) {
