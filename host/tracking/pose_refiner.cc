@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <optional>
 
 #include <Eigen/Cholesky>
 #include <Eigen/LU>
@@ -52,22 +53,22 @@ PoseRefiner::Placed PoseRefiner::place(const Eigen::VectorXd& pose) const {
 double PoseRefiner::expect(const Placed& placed, std::vector<Eigen::Vector3d>* means, std::vector<double>* counts) const {
   const std::size_t blobs = placed.blobs.size();
   if (means) means->assign(blobs, Eigen::Vector3d::Zero()), counts->assign(blobs, 0.0);
-  std::vector<double> log_p(blobs);
+  std::vector<double> p(blobs);
   double total = 0;
   for (std::size_t i = 0; i < positions_.size(); ++i) {
     double top = log_outlier_;
     for (std::size_t j = 0; j < blobs; ++j) {
       const double dx = (placed.space[j].whitening * (positions_[i] - placed.space[j].mean)).squaredNorm();
       const double dc = (placed.colour[j].whitening * (colours_[i] - placed.colour[j].mean)).squaredNorm();
-      log_p[j] = placed.log_weight[j] - 0.5 * (dx + dc);
-      top = std::max(top, log_p[j]);
+      p[j] = placed.log_weight[j] - 0.5 * (dx + dc);
+      top = std::max(top, p[j]);
     }
     double sum = std::exp(log_outlier_ - top);
-    for (std::size_t j = 0; j < blobs; ++j) sum += std::exp(log_p[j] - top);
+    for (std::size_t j = 0; j < blobs; ++j) sum += p[j] = std::exp(p[j] - top);  // log → scaled density
     total += top + std::log(sum);
     if (!means) continue;
     for (std::size_t j = 0; j < blobs; ++j) {
-      const double r = std::exp(log_p[j] - top) / sum;
+      const double r = p[j] / sum;
       (*means)[j] += r * positions_[i];
       (*counts)[j] += r;
     }
@@ -83,32 +84,41 @@ double PoseRefiner::logLikelihood(const Eigen::VectorXd& pose) const { return ex
 
 Eigen::VectorXd PoseRefiner::refine(Eigen::VectorXd pose) const {
   const body::PointFitter fitter(subject_, appearance_.centres());
-  std::vector<Eigen::Vector3d> means;
-  std::vector<double> counts;
-  Placed placed = place(pose);
-  double score = expect(placed, &means, &counts);
+  // The current pose's blobs and E-step: its x̄_j, N_j and L.
+  struct Expected {
+    Placed placed;
+    std::vector<Eigen::Vector3d> means;
+    std::vector<double> counts;
+    double score = 0;
+  };
+  const auto expectAt = [&](const Eigen::VectorXd& q) {
+    Expected e{place(q), {}, {}, 0};
+    e.score = expect(e.placed, &e.means, &e.counts);
+    return e;
+  };
+  Expected current = expectAt(pose);
   for (int round = 0; round < options_.rounds; ++round) {
     std::vector<Eigen::Vector3d> targets;
     std::vector<Eigen::Matrix3d> weights;
-    for (std::size_t j = 0; j < means.size(); ++j) {
+    for (std::size_t j = 0; j < current.means.size(); ++j) {
       // A blob with no voxels has no say (its target would be where it already is).
-      targets.push_back(counts[j] > 0 ? means[j] : placed.blobs[j].shape.mean);
-      weights.push_back(std::sqrt(counts[j]) * placed.space[j].whitening);
+      targets.push_back(current.counts[j] > 0 ? current.means[j] : current.placed.blobs[j].shape.mean);
+      weights.push_back(std::sqrt(current.counts[j]) * current.placed.space[j].whitening);
     }
     const Eigen::VectorXd step = fitter.solve(pose, targets, options_.steps, weights) - pose;
     Eigen::VectorXd best = pose;
-    double best_score = score;
+    std::optional<Expected> best_expected;
     for (double stretch = 1; stretch <= 4; stretch *= 2) {
       const Eigen::VectorXd candidate =
           (pose + stretch * step).cwiseMax(subject_.lowerBounds()).cwiseMin(subject_.upperBounds());
-      const double candidate_score = logLikelihood(candidate);
-      if (candidate_score <= best_score) break;
-      best = candidate, best_score = candidate_score;
+      Expected e = expectAt(candidate);
+      if (e.score <= (best_expected ? best_expected->score : current.score)) break;
+      best = candidate;
+      best_expected = std::move(e);
     }
-    if (best_score <= score + 1e-6) break;  // converged: no step gains
+    if (!best_expected || best_expected->score <= current.score + 1e-6) break;  // converged: no step gains
     pose = best;
-    placed = place(pose);
-    score = expect(placed, &means, &counts);
+    current = std::move(*best_expected);
   }
   return pose;
 }
