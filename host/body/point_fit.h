@@ -2,8 +2,8 @@
 // Fitting a pose to target positions of model points (inverse kinematics): bounded
 // Levenberg–Marquardt on Σ_i |W_i (p_i(q) − t_i)|², each step projected onto the joint bounds,
 // with the analytic Jacobian of kinematics.h. W_i is a 3×3 weight per point (identity when none
-// are given): the retargeting fits joints to mocap markers with W = I, the tracker fits its blob
-// centres to the observed blobs with W = √α·Σ_g^(−½), the mean term of D_KL(F‖G).
+// are given): the retargeting fits joints to mocap markers with W = I, the tracker's articulated
+// EM fits its blob centres to their voxels' means with W = √N_j·Σ_j^(−½) (tracking/pose_refiner.h).
 #include <span>
 #include <vector>
 

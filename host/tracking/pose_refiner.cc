@@ -82,7 +82,7 @@ double PoseRefiner::expect(const Placed& placed, std::vector<Eigen::Vector3d>* m
 
 double PoseRefiner::logLikelihood(const Eigen::VectorXd& pose) const { return expect(place(pose), nullptr, nullptr); }
 
-Eigen::VectorXd PoseRefiner::refine(Eigen::VectorXd pose) const {
+Eigen::VectorXd PoseRefiner::refine(Eigen::VectorXd pose, double* log_likelihood) const {
   const body::PointFitter fitter(subject_, appearance_.centres());
   // The current pose's blobs and E-step: its x̄_j, N_j and L.
   struct Expected {
@@ -120,6 +120,7 @@ Eigen::VectorXd PoseRefiner::refine(Eigen::VectorXd pose) const {
     pose = best;
     current = std::move(*best_expected);
   }
+  if (log_likelihood) *log_likelihood = current.score;
   return pose;
 }
 

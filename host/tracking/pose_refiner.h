@@ -35,7 +35,8 @@ class PoseRefiner {
   PoseRefiner(const body::BodyModel& subject, const vision::AppearanceModel& appearance, const Voxels& voxels,
               RefineOptions options);
 
-  Eigen::VectorXd refine(Eigen::VectorXd pose) const;
+  // `log_likelihood`, when given, gets L at the returned pose.
+  Eigen::VectorXd refine(Eigen::VectorXd pose, double* log_likelihood = nullptr) const;
   // L(q) per voxel used.
   double logLikelihood(const Eigen::VectorXd& pose) const;
 

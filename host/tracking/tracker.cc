@@ -81,8 +81,7 @@ int Tracker::refineBestStarts(const Voxels& voxels, std::vector<Eigen::VectorXd>
   std::vector<double> likelihood(refined);
   parallelFor(refined, [&](std::size_t begin, std::size_t end) {
     for (std::size_t r = begin; r < end; ++r) {
-      poses[order[r]] = refiner.refine(poses[order[r]]);
-      likelihood[r] = refiner.logLikelihood(poses[order[r]]);
+      poses[order[r]] = refiner.refine(poses[order[r]], &likelihood[r]);
     }
   }, 1);
   std::vector<int> by_likelihood(refined);

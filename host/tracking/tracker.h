@@ -61,7 +61,7 @@ struct TrackerOptions {
   RefineOptions refine;
   // The estimate refined by articulated EM too, and a share of the particles moved onto it.
   // Measured on CMU 60_12, frames 0–39: VLMM max-joint error 143 → 97 mm, CONDENSATION
-  // 124 → 94 mm (the refinement alone: 134 and 124 mm).
+  // 139 → 94 mm (the refined estimate reported but not fed back: 134 and 124 mm).
   bool refine_estimate = true;
   double estimate_share = 0.1;
   double survival = 0.1;        // ρ: tempered weights keep ρ·N effective particles

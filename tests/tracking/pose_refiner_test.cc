@@ -51,7 +51,9 @@ TEST(PoseRefiner, ArticulatedEmFindsThePoseThatMadeTheVoxels) {
   options.rounds = 40;
   options.max_voxels = 20000;  // all of them: the test is of the optimum, not of the subsample
   const PoseRefiner refiner(body, appearance, voxels, options);
-  const Eigen::VectorXd refined = refiner.refine(start);
+  double reported = NAN;
+  const Eigen::VectorXd refined = refiner.refine(start, &reported);
+  EXPECT_EQ(reported, refiner.logLikelihood(refined));
   EXPECT_GT(refiner.logLikelihood(refined), refiner.logLikelihood(start));
   // The maximum found, not a point short of it: the truth's likelihood or better, to 0.005
   // nats per voxel (about 1 run in 30 ends ~0.002 below, in a shallow neighbouring optimum;
