@@ -23,14 +23,16 @@
 // and read the voxels and their ln p with uniform loads; only ln p and the partial sums cross
 // invocations through memory. (The bench's default fit took 580 ms here before these rules and
 // ~37 ms after; the two largest steps: one buffer for initial and fitted blobs, since choosing
-// between two buffers made every blob load per-invocation, and mix() instead of ?: in the loops.)
+// between two buffers made every blob load per-invocation, and mix() instead of ?: in the loops.
+// Three blobs per invocation instead of two: 24 blobs fit one SIMD group of 8 invocations, not
+// two, and the default fit went from 34–37 to 28 ms, 17 blobs on 2500 voxels from 8.9 to 6.6.)
 #ifndef PIROUETTE_PIPELINES_BLOB_EM_LAYOUT_H
 #define PIROUETTE_PIPELINES_BLOB_EM_LAYOUT_H  // include guard, not #pragma once: GLSL includes this too
 #include "pipelines/shared_layout.h"
 
 #define BLOB_EM_GROUP_SIZE 64             // invocations per workgroup, both shaders
 #define BLOB_EM_VOXELS_PER_INVOCATION 8   // E-step voxels held per invocation
-#define BLOB_EM_BLOBS_PER_INVOCATION 2    // blobs whose statistics one invocation gathers
+#define BLOB_EM_BLOBS_PER_INVOCATION 3    // blobs whose statistics one invocation gathers
 #define BLOB_EM_TILE_VOXELS 1024          // voxels per accumulate workgroup, 512 per E-step batch
 #define BLOB_EM_MAX_BLOBS 64              // blobs per hypothesis: one update invocation each
 #define BLOB_EM_BINDING_VOXELS 0
