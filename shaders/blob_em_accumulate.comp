@@ -71,7 +71,8 @@ void expectBatch(uint first, uint end) {
 
 // The statistics of blobs `first_blob` … + BLOBS_HELD − 1 (clamped to the last; the caller keeps
 // the real ones) over the tile's voxels [first, end), centred at their previous means; r = π N N / p
-// recomputed from ln p rather than stored. Each voxel is read once for all the blobs held.
+// recomputed from ln p rather than stored, times the voxel's weight. Each voxel is read once for
+// all the blobs held.
 void accumulate(uint hypothesis, uint first_blob, uint first, uint end, out EmPartial s[BLOBS_HELD]) {
   Evaluator b[BLOBS_HELD];
   [[unroll]] for (uint w = 0u; w < BLOBS_HELD; ++w) {
@@ -79,11 +80,12 @@ void accumulate(uint hypothesis, uint first_blob, uint first, uint end, out EmPa
     s[w] = zeroPartial();
   }
   for (uint v = first; v < end; ++v) {
-    const vec3 x = voxels[v].position.xyz, c = voxels[v].colour.xyz;
+    const vec4 position = voxels[v].position;
+    const vec3 x = position.xyz, c = voxels[v].colour.xyz;
     const float log_p = densities[densityIndex(v, hypothesis)];
     [[unroll]] for (uint w = 0u; w < BLOBS_HELD; ++w) {
       const float log_r = logTerm(b[w], x, c) - log_p;
-      const float r = mix(0.0, exp(log_r), log_r > BLOB_EM_LOG_NEGLIGIBLE);
+      const float r = mix(0.0, position.w * exp(log_r), log_r > BLOB_EM_LOG_NEGLIGIBLE);
       const vec3 d = x - b[w].mean_log_coef.xyz, e = c - b[w].colour_mean;
       const vec3 rd = r * d, re = r * e;
       s[w].shape_sum += vec4(rd, r);

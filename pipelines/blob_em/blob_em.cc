@@ -67,8 +67,8 @@ std::size_t drawComponent(const std::vector<ColourBlob>& mixture, Rng& rng) {
 
 }  // namespace
 
-EmVoxel packVoxel(const Eigen::Vector3d& position, const Eigen::Vector3d& colour) {
-  return {vec4Of(position, 0.0), vec4Of(colour, 0.0)};
+EmVoxel packVoxel(const Eigen::Vector3d& position, const Eigen::Vector3d& colour, double weight) {
+  return {vec4Of(position, weight), vec4Of(colour, 0.0)};
 }
 
 EmBlob packBlob(const ColourBlob& blob) {
@@ -132,12 +132,24 @@ void BlobFitter::setVoxelCount(uint32_t count) {
 const BlobFitResult& BlobFitter::run(const FitOptions& options) {
   checkOptions(options);
   checkInitialWeights(options);
+  const double total_weight = totalVoxelWeight();
   fit(options);
   for (HypothesisFit& fit : result_.hypotheses) {
-    fit.log_likelihood_per_voxel = voxel_count_ > 0 ? fit.log_likelihood / voxel_count_ : 0.0;
+    fit.log_likelihood_per_voxel = voxel_count_ > 0 ? fit.log_likelihood / total_weight : 0.0;
   }
   pickBest();
   return result_;
+}
+
+double BlobFitter::totalVoxelWeight() {
+  double total = 0.0;
+  const std::span<const EmVoxel> voxels = this->voxels().first(voxel_count_);
+  for (std::size_t i = 0; i < voxels.size(); ++i) {
+    const float weight = voxels[i].position.w;
+    if (!(weight > 0.0f && std::isfinite(weight))) throw Error(fmt::format("blob_em: voxel {} has weight {} (must be > 0)", i, weight));
+    total += weight;
+  }
+  return total;
 }
 
 void BlobFitter::checkInitialWeights(const FitOptions& options) {

@@ -14,8 +14,12 @@
 // weights of the others share what is left of 1 − π₀ in proportion to N_j, so the mixture stays
 // normalised. The last M-step also measures Σ_XC, the spatial–colour cross-covariance of each
 // blob's voxels (the appearance model's split criterion, paper §5.1). After the last iteration
-// one more E-step scores the returned blobs: L = Σ_i ln p(x_i, c_i). Blob j of a fit is blob j of
+// one more E-step scores the returned blobs: L = Σ_i w_i ln p(x_i, c_i). Blob j of a fit is blob j of
 // its hypothesis (the fixed correspondences of eq. 6).
+//
+// A voxel may stand for several (a summary of a finer hull, tracking/voxel_summary.h): its weight
+// w_i multiplies its responsibilities in every sum and its ln p in L, so a voxel of weight k fits
+// exactly as k copies of it would. N is then Σ_i w_i.
 //
 // Two implementations behind one interface: BlobFitterCpu (the reference, double) and
 // BlobFitterVulkan (shaders/blob_em_*.comp, one command buffer per fit). Inputs are written in
@@ -46,7 +50,7 @@ struct FitOptions {
 struct HypothesisFit {
   std::vector<ColourBlob> blobs;  // count = N_j of the last M-step
   double log_likelihood = 0.0;    // L of the returned blobs
-  double log_likelihood_per_voxel = 0.0;  // L / N (0 without voxels)
+  double log_likelihood_per_voxel = 0.0;  // L / N, N = Σ w_i (0 without voxels)
 };
 
 struct BlobFitResult {
@@ -54,7 +58,7 @@ struct BlobFitResult {
   uint32_t best = 0;  // the largest L; ties go to the lowest index
 };
 
-EmVoxel packVoxel(const Eigen::Vector3d& position, const Eigen::Vector3d& colour);
+EmVoxel packVoxel(const Eigen::Vector3d& position, const Eigen::Vector3d& colour, double weight = 1.0);
 // Whitens both covariances in double; throws Error for a weight that is not > 0 or a
 // covariance that is not SPD.
 EmBlob packBlob(const ColourBlob& blob);
@@ -83,8 +87,8 @@ class BlobFitter {
     return initialBlobs()[BLOB_EM_BLOB_INDEX(std::size_t{hypothesis}, blob, blobs_)];
   }
 
-  // Fits every hypothesis. Throws Error for options out of range or a hypothesis whose weights
-  // do not sum to 1 − π₀. The result stays valid until the next resize() or run().
+  // Fits every hypothesis. Throws Error for options out of range, a voxel weight that is not a
+  // finite number > 0, or a hypothesis whose weights do not sum to 1 − π₀. The result stays valid until the next resize() or run().
   const BlobFitResult& run(const FitOptions& options);
 
   virtual std::string name() const = 0;
@@ -103,6 +107,7 @@ class BlobFitter {
 
  private:
   void checkInitialWeights(const FitOptions& options);
+  double totalVoxelWeight();  // N = Σ w_i; throws Error for a weight that is not finite and > 0
   void pickBest();
 };
 

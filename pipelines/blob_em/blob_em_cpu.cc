@@ -73,6 +73,7 @@ void BlobFitterCpu::allocate() {
   initial_.resize(std::size_t{hypotheses_} * blobs_);
   positions_.resize(max_voxels_);
   colours_.resize(max_voxels_);
+  weights_.resize(max_voxels_);
   workspaces_.assign(hypotheses_, Workspace{std::vector<Evaluator>(blobs_), std::vector<Statistics>(blobs_),
                                             std::vector<double>(blobs_)});
 }
@@ -82,6 +83,7 @@ void BlobFitterCpu::fit(const FitOptions& options) {
   for (uint32_t i = 0; i < voxel_count_; ++i) {
     positions_[i] = {voxels_[i].position.x, voxels_[i].position.y, voxels_[i].position.z};
     colours_[i] = {voxels_[i].colour.x, voxels_[i].colour.y, voxels_[i].colour.z};
+    weights_[i] = voxels_[i].position.w;
   }
   parallelFor(hypotheses_, [&](std::size_t begin, std::size_t end) {
     for (std::size_t h = begin; h < end; ++h) fitHypothesis(static_cast<uint32_t>(h), options);
@@ -104,7 +106,7 @@ void BlobFitterCpu::fitHypothesis(uint32_t hypothesis, const FitOptions& options
 }
 
 // The E-step over all voxels (log-sum-exp per voxel); with `accumulate`, adds every nonzero
-// responsibility to the statistics. Returns L = Σ_i ln p(x_i, c_i).
+// responsibility, times the voxel's weight, to the statistics. Returns L = Σ_i w_i ln p(x_i, c_i).
 double BlobFitterCpu::expectation(Workspace& work, const FitOptions& options, bool accumulate) const {
   const bool outlier = options.outlier_weight > 0.0;
   const double outlier_term = outlier ? std::log(options.outlier_weight) + options.outlier_log_density
@@ -118,10 +120,10 @@ double BlobFitterCpu::expectation(Workspace& work, const FitOptions& options, bo
     }
     double sum = outlier ? std::exp(outlier_term - top) : 0.0;
     for (double& term : work.log_terms) sum += (term = std::exp(term - top));  // now π N N / e^top
-    log_likelihood += top + std::log(sum);
+    log_likelihood += weights_[i] * (top + std::log(sum));
     if (!accumulate) continue;
     for (uint32_t j = 0; j < blobs_; ++j) {
-      const double r = work.log_terms[j] / sum;
+      const double r = weights_[i] * work.log_terms[j] / sum;
       if (r > 0.0) {
         const Evaluator& blob = work.evaluators[j];
         addVoxel(work.statistics[j], r, positions_[i] - blob.shape_mean, colours_[i] - blob.colour_mean);

@@ -47,6 +47,7 @@ class BlobFitterCpu final : public BlobFitter {
   std::vector<EmVoxel> voxels_;
   std::vector<EmBlob> initial_;
   std::vector<Eigen::Vector3d> positions_, colours_;  // voxels_ widened, once per run
+  std::vector<double> weights_;
   std::vector<Workspace> workspaces_;                 // one per hypothesis
   std::vector<StageTiming> timings_;
 };

@@ -1,13 +1,13 @@
 // Buffers of the blob_em pass (EM of colour blobs on voxels, paper §5.3), shared by
 // shaders/blob_em_accumulate.comp, shaders/blob_em_update.comp and the host classes.
 //
-// Binding 0: voxels, position and colour, in the caller's order.
+// Binding 0: voxels, position, colour and weight, in the caller's order.
 // Binding 1: blobs, 2 × H × B, hypothesis-major within each half (BLOB_EM_BLOB_INDEX): first the
 //            initial blobs (host-written, never changed, so every fit starts from them), then the
 //            blobs being fitted (written by every update; after the fit, the result). Iteration 0
 //            reads the first half. One buffer for both, so every blob read is a uniform load.
 // Binding 2: ln p(x, c) per voxel and hypothesis (voxel-major), written by every E-step; the
-//            host sums the last one in double for L.
+//            host sums the last one, times the voxels' weights, in double for L.
 // Binding 3: partial sums of the M-step's statistics, one EmPartial per tile × hypothesis × blob.
 //
 // One fit is one command buffer: per iteration an accumulate dispatch (one workgroup per tile of
@@ -54,7 +54,7 @@
 PIROUETTE_SHARED_BEGIN(blob_em)
 
 struct EmVoxel {
-  vec4 position;  // xyz = centre (m), w unused
+  vec4 position;  // xyz = centre (m), w = weight: the voxels it stands for (> 0; 1 for a plain voxel)
   vec4 colour;    // rgb in [0, 1], w unused
 };
 PIROUETTE_CHECK_SIZE(EmVoxel, 32)
@@ -82,7 +82,7 @@ PIROUETTE_CHECK_OFFSET(EmBlob, colour_mean, 48)
 PIROUETTE_CHECK_OFFSET(EmBlob, shape_cov_diag, 96)
 PIROUETTE_CHECK_OFFSET(EmBlob, cross_x, 160)
 
-// Σ_i r_ij of the 28 statistics of one blob over one tile, centred at the blob's previous means
+// Σ_i w_i r_ij of the 28 statistics of one blob over one tile, centred at the blob's previous means
 // (d = x − μ, e = c − ν), so that float keeps their precision wherever the body stands.
 struct EmPartial {
   vec4 shape_sum;      // xyz = Σ r d, w = Σ r

@@ -90,7 +90,7 @@ void BlobFitterVulkan::record(const FitOptions& options) {
   batch_.endStage();
 }
 
-// The fitted blobs (the initial ones after 0 iterations) and L, the voxels' ln p added in double.
+// The fitted blobs (the initial ones after 0 iterations) and L, the voxels' w ln p added in double.
 void BlobFitterVulkan::readResults(uint32_t iterations) {
   const std::size_t blobs = std::size_t{hypotheses_} * blobs_;
   const auto fitted = buffers_->blobs.view<EmBlob>(2 * blobs).subspan(iterations > 0 ? blobs : 0, blobs);
@@ -100,8 +100,10 @@ void BlobFitterVulkan::readResults(uint32_t iterations) {
     for (uint32_t j = 0; j < blobs_; ++j) fit.blobs[j] = unpackBlob(fitted[BLOB_EM_BLOB_INDEX(std::size_t{h}, j, blobs_)]);
     fit.log_likelihood = 0.0;
   }
+  const auto voxels = buffers_->voxels.view<EmVoxel>(voxel_count_);
   for (uint32_t i = 0; i < voxel_count_; ++i) {
-    for (uint32_t h = 0; h < hypotheses_; ++h) result_.hypotheses[h].log_likelihood += densities[std::size_t{i} * hypotheses_ + h];
+    const double weight = voxels[i].position.w;
+    for (uint32_t h = 0; h < hypotheses_; ++h) result_.hypotheses[h].log_likelihood += weight * densities[std::size_t{i} * hypotheses_ + h];
   }
 }
 

@@ -181,6 +181,43 @@ TEST(BlobEmCpu, RecoversAKnownMixtureFromPerturbedStarts) {
   }
 }
 
+// Independent truth for the weights: a voxel of weight k is k copies of it, in every statistic
+// and in L.
+TEST(BlobEmCpu, AVoxelOfWeightKFitsAsKCopiesOfIt) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  Problem weighted;
+  weighted.truth = separatedMixture(rng, 4);
+  drawVoxels(weighted, rng, 2000);
+  for (int h = 0; h < 2; ++h) weighted.hypotheses.push_back(perturbed(weighted.truth, rng, 0.03, 1.0));
+  Problem copies = weighted;
+  copies.voxels.clear();
+  std::vector<int> counts;
+  for (const Voxel& voxel : weighted.voxels) {
+    counts.push_back(1 + static_cast<int>(rng.uniform(0.0, 4.0)));
+    for (int k = 0; k < counts.back(); ++k) copies.voxels.push_back(voxel);
+  }
+  BlobFitterCpu with_weights, with_copies;
+  load(with_weights, weighted);
+  for (std::size_t i = 0; i < counts.size(); ++i) with_weights.voxels()[i].position.w = static_cast<float>(counts[i]);
+  load(with_copies, copies);
+  const FitOptions options;
+  const BlobFitResult& expected = with_copies.run(options);
+  const BlobFitResult& actual = with_weights.run(options);
+  for (std::size_t h = 0; h < expected.hypotheses.size(); ++h) {
+    const HypothesisFit &e = expected.hypotheses[h], &a = actual.hypotheses[h];
+    EXPECT_NEAR(a.log_likelihood, e.log_likelihood, 1e-9 * std::abs(e.log_likelihood));
+    EXPECT_NEAR(a.log_likelihood_per_voxel, e.log_likelihood_per_voxel, 1e-9 * std::abs(e.log_likelihood_per_voxel));
+    for (std::size_t j = 0; j < e.blobs.size(); ++j) {
+      EXPECT_NEAR(a.blobs[j].count, e.blobs[j].count, 1e-9 * e.blobs[j].count);
+      EXPECT_LT((a.blobs[j].shape.mean - e.blobs[j].shape.mean).norm(), 1e-12);
+      EXPECT_LT((a.blobs[j].shape.cov - e.blobs[j].shape.cov).norm(), 1e-12);
+      EXPECT_LT((a.blobs[j].colour_cov - e.blobs[j].colour_cov).norm(), 1e-12);
+      EXPECT_LT((a.blobs[j].cross_cov - e.blobs[j].cross_cov).norm(), 1e-12);
+    }
+  }
+}
+
 TEST(BlobEmCpu, LikelihoodNeverDecreasesOverIterations) {
   // Exact EM never lowers L; the floors make the M-step slightly other than the maximiser (a
   // fit already at the optimum moves off it by the floor), so they are made negligible here.
@@ -366,6 +403,7 @@ void expectSameFit(const BlobFitResult& expected, const BlobFitResult& actual, c
 struct ParityCase {
   uint32_t voxels, hypotheses, blobs;
   bool ghosts;  // a tenth of the voxels scattered as ghosts, and the outlier term on
+  bool weighted = false;  // voxel weights uniform in [0.5, 8], as a summary's are
 };
 
 // Body-sized blobs (fillSyntheticProblem's), hypotheses perturbed by up to 5 cm, and with
@@ -394,6 +432,9 @@ TEST_P(BlobEmParity, VulkanMatchesTheCpuReference) {
       blob = packBlob(unpacked);
     }
   }
+  if (c.weighted) {
+    for (EmVoxel& voxel : reference.voxels().first(c.voxels)) voxel.position.w = static_cast<float>(rng.uniform(0.5, 8.0));
+  }
   const BlobFitResult& expected = reference.run(options);
   BlobFitterVulkan vulkan(sharedContext());
   copyInputs(reference, vulkan);
@@ -418,11 +459,11 @@ TEST_P(BlobEmParity, VulkanMatchesTheCpuReference) {
 INSTANTIATE_TEST_SUITE_P(BlobEmSizes, BlobEmParity,
                          ::testing::Values(ParityCase{1, 1, 1, false}, ParityCase{100, 2, 3, false}, ParityCase{257, 3, 7, true},
                                            ParityCase{5000, 4, 24, false}, ParityCase{12000, 4, 30, true},
-                                           ParityCase{3000, 2, 64, false}),
+                                           ParityCase{3000, 2, 64, false}, ParityCase{2500, 4, 17, true, true}),
                          [](const auto& info) {
                            const ParityCase& c = info.param;
                            return "N" + std::to_string(c.voxels) + "_H" + std::to_string(c.hypotheses) + "_B" +
-                                  std::to_string(c.blobs) + (c.ghosts ? "_ghosts" : "");
+                                  std::to_string(c.blobs) + (c.ghosts ? "_ghosts" : "") + (c.weighted ? "_weighted" : "");
                          });
 
 TEST_F(BlobEmVulkanTest, RecordsADeviceTimestampForTheFit) {
@@ -488,6 +529,14 @@ TEST(BlobEmInputs, BadInputsThrowWithAClearMessage) {
   options = FitOptions{};
   options.min_count = -1.0;
   expectErrorMentioning([&] { fitter.run(options); }, "min_count");
+  options = FitOptions{};
+  fitter.setVoxelCount(3);
+  for (EmVoxel& voxel : fitter.voxels().first(3)) voxel = packVoxel(Eigen::Vector3d::Zero(), Eigen::Vector3d::Constant(0.5));
+  EXPECT_NO_THROW(fitter.run(options));
+  for (const float weight : {0.0f, -1.0f, NAN, INFINITY}) {
+    fitter.voxels()[1].position.w = weight;
+    expectErrorMentioning([&] { fitter.run(options); }, "voxel 1 has weight");
+  }
 }
 
 }  // namespace
