@@ -126,6 +126,7 @@ add_library(pirouette_tracking STATIC
   host/tracking/propagation.cc
   host/tracking/resample.cc
   host/tracking/tracker.cc
+  host/tracking/voxel_summary.cc
 )
 target_link_libraries(pirouette_tracking PUBLIC pirouette_compute pirouette_vision pirouette_core)
 

@@ -24,6 +24,7 @@ add_executable(pirouette_tests
   pipelines/carve_test.cc
   tracking/pose_refiner_test.cc
   tracking/propagation_test.cc
+  tracking/voxel_summary_test.cc
   vision/appearance_test.cc
   pipelines/particle_kl_test.cc
   vision/camera_test.cc

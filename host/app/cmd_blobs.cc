@@ -48,6 +48,7 @@ struct BlobsCli {
   double voxel = 0.02;
   int learn_frames = 8;
   int em_iterations = tracking::ObserverOptions().em_iterations;
+  int em_block = tracking::ObserverOptions().fit_block;
   int overlay_frame = -1;  // -1: the first fitted frame
   bool force = false;
 };
@@ -169,6 +170,7 @@ class BlobsRun {
     tracking::ObserverOptions options;
     options.voxel = cli.voxel;
     options.em_iterations = cli.em_iterations;
+    options.fit_block = cli.em_block;
     return options;
   }
 
@@ -265,6 +267,9 @@ void addBlobsCommand(CLI::App& app, const GlobalOptions& global) {
       ->capture_default_str();
   blobs->add_option("--em-iterations", cli->em_iterations, "Blob EM iterations per frame")
       ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  blobs->add_option("--em-block", cli->em_block, "Blob EM fits blocks of K x K x K voxels, each as one weighted voxel (1: every voxel)")
+      ->check(CLI::Range(1, 8))
       ->capture_default_str();
   blobs->add_option("--overlay-frame", cli->overlay_frame, "Frame of overlay.png (default: the first)");
   blobs->add_option("--voxel", cli->voxel, "Visual hull voxel size (m)")->check(CLI::Range(0.002, 0.5))->capture_default_str();

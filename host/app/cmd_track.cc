@@ -36,6 +36,7 @@ struct TrackCli {
   double voxel = 0.02;
   double follow = 0;
   int em_iterations = tracking::ObserverOptions().em_iterations;
+  int em_block = tracking::ObserverOptions().fit_block;
   bool refine = tracking::TrackerOptions().refine_estimate;
   bool force = false;
   // --live
@@ -60,6 +61,7 @@ TrackSessionOptions sessionOptions(const GlobalOptions& global, const TrackCli& 
   options.tracker.particles = cli.particles > 0 ? cli.particles : defaultParticles(options.tracker.filter);
   options.tracker.observation.voxel = cli.voxel;
   options.tracker.observation.em_iterations = cli.em_iterations;
+  options.tracker.observation.fit_block = cli.em_block;
   options.tracker.refine_estimate = cli.refine;
   options.tracker.seed = global.seed;
   return options;
@@ -225,6 +227,9 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
       ->capture_default_str();
   track->add_option("--em-iterations", cli->em_iterations, "Blob EM iterations per frame")
       ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  track->add_option("--em-block", cli->em_block, "Blob EM fits blocks of K x K x K voxels, each as one weighted voxel (1: every voxel)")
+      ->check(CLI::Range(1, 8))
       ->capture_default_str();
   track->add_option("--foreground", cli->foreground, "auto | silhouettes | background")->capture_default_str();
   track->add_flag("--refine,!--no-refine", cli->refine,

@@ -40,26 +40,31 @@ BlobObserver::BlobObserver(const body::BodyModel& subject, vision::AppearanceMod
                            ObserverOptions options)
     : subject_(subject), appearance_(std::move(appearance)), fitter_(fitter), options_(options) {
   if (options_.em_iterations < 1 || options_.learn_iterations < 1) throw Error("blob EM needs at least one iteration");
+  if (options_.fit_block < 1) throw Error(fmt::format("blob EM on blocks of {} voxels (at least 1)", options_.fit_block));
 }
 
-double BlobObserver::singleGaussianLogLikelihood(const Voxels& voxels) const {
-  const std::size_t n = voxels.size();
+// The same voxels and floor as the fits, so that the gain compares like with like.
+double BlobObserver::singleGaussianLogLikelihood(const VoxelSummary& voxels) {
+  double n = 0;
   Eigen::Vector3d mx = Eigen::Vector3d::Zero(), mc = Eigen::Vector3d::Zero();
-  for (std::size_t i = 0; i < n; ++i) mx += voxels.positions[i].cast<double>(), mc += voxels.colours[i].cast<double>();
+  for (std::size_t i = 0; i < voxels.size(); ++i) {
+    const double w = voxels.weights[i];
+    n += w, mx += w * voxels.positions[i].cast<double>(), mc += w * voxels.colours[i].cast<double>();
+  }
   mx /= n, mc /= n;
   Eigen::Matrix3d cx = Eigen::Matrix3d::Zero(), cc = Eigen::Matrix3d::Zero();
-  for (std::size_t i = 0; i < n; ++i) {
+  for (std::size_t i = 0; i < voxels.size(); ++i) {
     const Eigen::Vector3d dx = voxels.positions[i].cast<double>() - mx, dc = voxels.colours[i].cast<double>() - mc;
-    cx += dx * dx.transpose(), cc += dc * dc.transpose();
+    cx += voxels.weights[i] * dx * dx.transpose(), cc += voxels.weights[i] * dc * dc.transpose();
   }
-  cx = cx / n + Eigen::Matrix3d::Identity() * options_.voxel * options_.voxel / 12;
+  cx = cx / n + Eigen::Matrix3d::Identity() * voxels.block_size * voxels.block_size / 12;
   cc = cc / n + Eigen::Matrix3d::Identity() * kColourFloor * kColourFloor;
   return -gaussianEntropyTerm(cx) - gaussianEntropyTerm(cc);
 }
 
 Presence BlobObserver::load(const Voxels& voxels) {
-  voxels_ = &voxels;
-  voxels_written_ = false;
+  loaded_ = false;
+  written_.reset();
   const double volume = static_cast<double>(voxels.size()) * std::pow(options_.voxel, 3);
   if (!voxels.dark_cameras.empty()) return Presence::kCameraDark;
   if (static_cast<int>(voxels.size()) < options_.min_voxels) return Presence::kTooFewVoxels;
@@ -71,30 +76,45 @@ Presence BlobObserver::load(const Voxels& voxels) {
   fit_options_.iterations = static_cast<std::uint32_t>(options_.em_iterations);
   fit_options_.outlier_weight = options_.outlier_weight;
   fit_options_.outlier_log_density = -std::log(box);
-  fit_options_.voxel_size = options_.voxel;
   fit_options_.colour_floor = kColourFloor;
-  single_ = singleGaussianLogLikelihood(voxels);
+  for (auto [target, block] : {std::pair{&full_, 1}, std::pair{&summary_, options_.fit_block}}) {
+    if (target == &summary_ && block == 1) break;  // the summary is the voxels: kFrame reads full_
+    target->voxels = summariseVoxels(voxels, options_.voxel, block);
+    target->single = singleGaussianLogLikelihood(target->voxels);
+  }
+  loaded_ = true;
   return Presence::kBody;
 }
 
-BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector<double>* scores) {
-  if (voxels_ == nullptr) throw Error("blob EM before any voxels were loaded");
-  if (poses.empty()) throw Error("blob EM needs at least one hypothesis");
+const BlobObserver::Detailed& BlobObserver::detailed(Detail detail) const {
+  return detail == Detail::kFull || options_.fit_block == 1 ? full_ : summary_;
+}
+
+void BlobObserver::writeVoxels(Detail detail, std::uint32_t hypotheses) {
+  const VoxelSummary& voxels = detailed(detail).voxels;
+  const auto count = static_cast<std::uint32_t>(voxels.size());
   const auto blobs = static_cast<std::uint32_t>(appearance_.size());
-  const auto hypotheses = static_cast<std::uint32_t>(poses.size());
-  const auto count = static_cast<std::uint32_t>(voxels_->size());
   // Resizing allocates: it happens when the search's batch comes or goes, or the hull grows.
   if (fitter_.hypothesisCount() != hypotheses || fitter_.maxVoxels() < count || fitter_.blobCount() != blobs) {
     fitter_.resize(std::max(fitter_.maxVoxels(), count + count / 2), hypotheses, blobs);
-    voxels_written_ = false;
+    written_.reset();
   }
-  if (!voxels_written_) {
-    std::span<blob_em::EmVoxel> slots = fitter_.voxels();
-    for (std::uint32_t i = 0; i < count; ++i)
-      slots[i] = blob_em::packVoxel(voxels_->positions[i].cast<double>(), voxels_->colours[i].cast<double>());
-    fitter_.setVoxelCount(count);
-    voxels_written_ = true;
+  if (written_ == detail) return;
+  std::span<blob_em::EmVoxel> slots = fitter_.voxels();
+  for (std::uint32_t i = 0; i < count; ++i) {
+    slots[i] = blob_em::packVoxel(voxels.positions[i].cast<double>(), voxels.colours[i].cast<double>(), voxels.weights[i]);
   }
+  fitter_.setVoxelCount(count);
+  written_ = detail;
+}
+
+BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector<double>* scores, Detail detail) {
+  if (!loaded_) throw Error("blob EM before any voxels were loaded");
+  if (poses.empty()) throw Error("blob EM needs at least one hypothesis");
+  const auto blobs = static_cast<std::uint32_t>(appearance_.size());
+  const auto hypotheses = static_cast<std::uint32_t>(poses.size());
+  writeVoxels(detail, hypotheses);
+  fit_options_.voxel_size = detailed(detail).voxels.block_size;
   std::vector<std::vector<Blob>> starts(hypotheses);
   for (std::uint32_t h = 0; h < hypotheses; ++h) {
     const auto placed = appearance_.place(body::forwardKinematics(subject_, poses[h]));
@@ -131,7 +151,8 @@ BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector
   const auto best = static_cast<std::uint32_t>(std::max_element(score.begin(), score.end()) - score.begin());
   if (scores) *scores = score;
   const double log_likelihood = results.hypotheses[best].log_likelihood_per_voxel;
-  return {results.hypotheses[best].blobs, log_likelihood, log_likelihood - single_, divergence[best], static_cast<int>(best)};
+  return {results.hypotheses[best].blobs, log_likelihood, log_likelihood - detailed(detail).single, divergence[best],
+          static_cast<int>(best)};
 }
 
 std::string BlobObserver::lostReason(const BlobFit& fit) const {
@@ -154,7 +175,7 @@ int BlobObserver::learnAppearance(const std::vector<Voxels>& frames, const std::
       if (load(frames[f]) != Presence::kBody) continue;
       segment_frames.push_back(body::forwardKinematics(subject_, poses[f]));
       fit_options_.iterations = static_cast<std::uint32_t>(options_.learn_iterations);
-      fits.push_back(fit({poses[f]}).blobs);
+      fits.push_back(fit({poses[f]}, nullptr, Detail::kFull).blobs);
     }
     if (fits.empty()) throw Error("appearance learning: no frame holds a body");
     const int changes = appearance_.learn(subject_, segment_frames, fits);
@@ -162,7 +183,7 @@ int BlobObserver::learnAppearance(const std::vector<Voxels>& frames, const std::
     spdlog::info("appearance: round {}: {} blobs, {} split or merged", round + 1, appearance_.size(), changes);
     if (changes == 0) break;
   }
-  voxels_ = nullptr;  // the learning frames' voxels belong to the caller
+  loaded_ = false;
   return total;
 }
 

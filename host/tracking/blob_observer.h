@@ -17,6 +17,7 @@
 // one Gaussian (space × colour) fitted to all voxels. Both move alike when the subject or the
 // voxel size scales, so one threshold serves: a mixture that explains the hull no better than
 // a single blob has lost the body. A hull too small or too big to be a person is no body either.
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -25,16 +26,11 @@
 #include "body/body_model.h"
 #include "core/colour_blob.h"
 #include "pipelines/blob_em/blob_em.h"
+#include "tracking/voxel_summary.h"
+#include "tracking/voxels.h"
 #include "vision/appearance.h"
 
 namespace pirouette::tracking {
-
-struct Voxels {
-  std::vector<Eigen::Vector3f> positions;  // voxel centres, m
-  std::vector<Eigen::Vector3f> colours;    // RGB in [0, 1]
-  std::vector<std::string> dark_cameras;   // cameras that saw nothing: the hull is not the body's
-  std::size_t size() const { return positions.size(); }
-};
 
 struct ObserverOptions {
   int em_iterations = 5;
@@ -57,7 +53,25 @@ struct ObserverOptions {
   // the lights went out or the background changed, and the frame is lost.
   double max_hull_volume = 0.6;  // m³
   double voxel = 0.02;           // m, the hull's voxel size
+  // Every frame's blob EM runs on blocks of fit_block³ voxels merged into one weighted voxel
+  // (tracking/voxel_summary.h); 1: on the voxels themselves. Searches and appearance learning
+  // always fit every voxel. 1 by default: 2 makes the tracker ~2× faster, but on the studio's
+  // test phrase and CMU 60_12 its error grew (see Detail).
+  int fit_block = 1;
 };
+
+// Which voxels a fit runs on. kFrame, the summary of fit_block³ blocks, for the fits of every
+// frame; kFull, every voxel, for what has to be right once: searches and appearance learning.
+// Measured with fit_block = 2 on lavapipe: blob EM per frame 41 → 7 ms and the tracker 9 → 18 fps
+// on the studio's test phrase. The cost: at the true poses of CMU 60_12 frames 0–59 the share of
+// observed blobs within 3 cm of the model's fell from 0.56 to 0.41 and D_KL(F‖G) rose from ~0.5
+// to ~0.8 (the studio's phrase: 0.558 → 0.546), so the failure test flags more frames. After the
+// jump cut of tests/cli/track_test.cc a search on the summary stayed lost at 890 mm; on every
+// voxel it recovers (136 mm). Tracking 150 frames, average max-joint mm, every voxel / summary
+// with searches on every voxel: studio phrase 137, 143 / 177, 257 (seeds 1, 2); CMU 60_12
+// 195 / 221, 94_13 462 / 452, 135_04 238 / 228 (seed 1). Single runs of the VLMM tracker swing
+// by 100 mm and more with any change, but the studio's phrase got worse at both seeds.
+enum class Detail { kFrame, kFull };
 
 // Whether a frame's hull can hold a body at all.
 enum class Presence { kBody, kTooFewVoxels, kTooMuchHull, kCameraDark };
@@ -77,11 +91,11 @@ class BlobObserver {
   BlobObserver(const body::BodyModel& subject, vision::AppearanceModel appearance, blob_em::BlobFitter& fitter,
                ObserverOptions options);
 
-  // Takes a frame's voxels for the fits that follow; `voxels` must outlive them.
+  // Takes a frame's voxels (their summary) for the fits that follow.
   Presence load(const Voxels& voxels);
   // Blob EM from the given poses, the fit chosen as above; `scores` gets every hypothesis'
   // −D_KL(F_h‖G_h), −∞ for those that explain the voxels too poorly.
-  BlobFit fit(const std::vector<Eigen::VectorXd>& poses, std::vector<double>* scores = nullptr);
+  BlobFit fit(const std::vector<Eigen::VectorXd>& poses, std::vector<double>* scores = nullptr, Detail detail = Detail::kFrame);
   // The failure test: the mixture explains the hull no better than one blob, or every start
   // was wrong.
   bool lost(const BlobFit& fit) const { return !lostReason(fit).empty(); }
@@ -96,16 +110,23 @@ class BlobObserver {
   const ObserverOptions& options() const { return options_; }
 
  private:
-  double singleGaussianLogLikelihood(const Voxels& voxels) const;
+  // A frame's voxels at one detail, and the failure test's one-Gaussian L/N on the same voxels.
+  struct Detailed {
+    VoxelSummary voxels;
+    double single = 0;
+  };
+  static double singleGaussianLogLikelihood(const VoxelSummary& voxels);
+  const Detailed& detailed(Detail detail) const;
+  void writeVoxels(Detail detail, std::uint32_t hypotheses);  // into the fitter, sized for them
 
   const body::BodyModel& subject_;
   vision::AppearanceModel appearance_;
   blob_em::BlobFitter& fitter_;
   ObserverOptions options_;
   blob_em::FitOptions fit_options_;
-  const Voxels* voxels_ = nullptr;
-  bool voxels_written_ = false;  // into the fitter's buffer
-  double single_ = 0;            // the loaded frame's one-Gaussian log-likelihood per voxel
+  bool loaded_ = false;            // a frame holding a body is loaded
+  Detailed full_, summary_;        // its voxels; their summary, when fit_block > 1
+  std::optional<Detail> written_;  // which of them is in the fitter's buffer
 };
 
 }  // namespace pirouette::tracking

@@ -84,6 +84,9 @@ int Tracker::refineBestStarts(const Voxels& voxels, std::vector<Eigen::VectorXd>
       poses[order[r]] = refiner.refine(poses[order[r]], &likelihood[r]);
     }
   }, 1);
+  for (int r = 0; r < refined; ++r) {
+    spdlog::debug("search: start {} (heading {:.0f}°) refined to L {:.4f} nats/voxel", r, poses[order[r]][3] * 180 / M_PI, likelihood[r]);
+  }
   std::vector<int> by_likelihood(refined);
   std::iota(by_likelihood.begin(), by_likelihood.end(), 0);
   std::stable_sort(by_likelihood.begin(), by_likelihood.end(), [&](int a, int b) { return likelihood[a] > likelihood[b]; });
@@ -111,12 +114,12 @@ void Tracker::search(const Voxels& voxels, FrameEstimate& out) {
     }
   }
   std::vector<double> scores;
-  BlobFit best = observer_.fit(poses, &scores);
+  BlobFit best = observer_.fit(poses, &scores, Detail::kFull);
   std::vector<int> order(poses.size());
   std::iota(order.begin(), order.end(), 0);
   std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return scores[a] > scores[b]; });
   const int refined = refineBestStarts(voxels, poses, order);
-  if (refined > 0) best = observer_.fit({poses[order[0]]});
+  if (refined > 0) best = observer_.fit({poses[order[0]]}, nullptr, Detail::kFull);
   // Bias toward the best starts by rank (scale-free): weight halves every 2 ranks.
   std::vector<double> rank_scores(poses.size());
   std::vector<bool> is_refined(poses.size(), false);

@@ -76,6 +76,17 @@ class CliBlobs : public ::testing::Test {
   static inline fs::path dir_;
 };
 
+// Frames whose observed blobs lie, on average, within 3 cm of where the true pose puts the model's.
+int framesWithin3cm(const std::vector<nlohmann::json>& lines) {
+  int near = 0;
+  for (const auto& line : lines) {
+    double sum = 0;
+    for (const auto& blob : line.at("blobs")) sum += blob.at("error_m").get<double>();
+    near += sum / line.at("blobs").size() <= 0.03;
+  }
+  return near;
+}
+
 // "Fitted observed blob means within 3 cm of where the ground-truth pose puts the model blobs on
 // ≥ 95 % of frames", read as: each frame's mean distance over its blobs. One EM iteration from
 // the previous frame's true pose — the more EM iterates, the further the blobs slide along the
@@ -87,17 +98,25 @@ TEST_F(CliBlobs, FitsTheBlobsWhereTheTruePosePutsTheModelsAndWritesAnOverlay) {
   EXPECT_NE(result.out.find("blobs frames=40"), std::string::npos) << result.out;
   const auto lines = frames(dir_ / "out");
   ASSERT_EQ(lines.size(), static_cast<std::size_t>(kFrames));
-  int near = 0;
-  for (const auto& line : lines) {
-    double sum = 0;
-    for (const auto& blob : line.at("blobs")) sum += blob.at("error_m").get<double>();
-    near += sum / line.at("blobs").size() <= 0.03;
-  }
+  const int near = framesWithin3cm(lines);
   EXPECT_GE(near, std::ceil(0.95 * kFrames)) << near << " of " << kFrames << " frames";
   EXPECT_EQ(lostRate(lines, 0, kFrames), 0.0) << "ordinary frames flagged lost";
   const cv::Mat overlay = cv::imread((dir_ / "out" / "overlay.png").string());
   EXPECT_EQ(overlay.rows, 360);
   EXPECT_EQ(overlay.cols, 4 * 270);  // four cameras, 3:4 tiles
+}
+
+// Blob EM on the summary of 2 × 2 × 2 voxel blocks (tracking/voxel_summary.h) in every frame's
+// fit: the observed blobs against the true pose, as above. Measured here: 40 of 40 frames
+// within 3 cm, the worst frame's mean 2.6 cm.
+TEST_F(CliBlobs, FitsOnTheVoxelSummaryStayNearTheTruePose) {
+  const auto result = runCli("blobs " + (dir_ / "seq").string() + " -o " + (dir_ / "summary").string() + " --em-iterations 1 --em-block 2");
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  const auto lines = frames(dir_ / "summary");
+  ASSERT_EQ(lines.size(), static_cast<std::size_t>(kFrames));
+  const int near = framesWithin3cm(lines);
+  EXPECT_GE(near, std::ceil(0.95 * kFrames)) << near << " of " << kFrames << " frames";
+  EXPECT_EQ(lostRate(lines, 0, kFrames), 0.0) << "ordinary frames flagged lost";
 }
 
 // The studio's shirt has short sleeves: each upper arm is blue at the shoulder, skin at the
@@ -180,6 +199,9 @@ TEST_F(CliBlobs, BadInputsAreClearErrors) {
   auto bad = runCli("blobs " + d + "/seq -o " + d + "/bad --poses " + d + "/nowhere");
   EXPECT_EQ(bad.exit_code, 1);
   EXPECT_NE(bad.err.find("nowhere"), std::string::npos) << bad.err;
+  bad = runCli("blobs " + d + "/seq -o " + d + "/bad --em-block 0");
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.err.find("--em-block"), std::string::npos) << bad.err;
   bad = runCli("blobs " + d + "/seq -o " + d + "/bad --frames 50:60");
   EXPECT_EQ(bad.exit_code, 1);
   EXPECT_NE(bad.err.find("--frames 50:60"), std::string::npos) << bad.err;
