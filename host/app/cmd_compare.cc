@@ -2,6 +2,13 @@
 // the VLMM tracker and the two baselines (annealed particle filter, CONDENSATION) on the same
 // sequence, likelihood and harness; each run in DIR/<filter>/ with its report, one table
 // (compare.md, compare.json) and one plot with the three error curves (compare.svg/.png).
+//
+// `--seeds N` runs every filter with N seeds (--seed, --seed + 1, …) into DIR/<filter>-seed<S>/
+// and puts their means in the table, with the range over seeds: a filter's error on one run
+// can swing by 100 mm and more with the seed alone (CMU 135_04, VLMM: 179–411 mm), so a claim
+// that one filter beats another needs more than one run. The plot shows the first seed's runs.
+#include <algorithm>
+#include <cstdint>
 #include <filesystem>
 #include <fstream>
 
@@ -20,31 +27,67 @@ namespace {
 struct CompareCli {
   std::string sequence, model, output, frames, foreground = "auto";
   double voxel = 0.02;
+  int seeds = 1;
   bool force = false;
 };
 
 struct Run {
-  std::string filter;
-  int particles = 0;
+  std::uint64_t seed = 0;
   TrackSummary summary;
   io::Evaluation evaluation;
 };
 
-std::string markdownTable(const std::vector<Run>& runs) {
+// One filter's runs, one per seed.
+struct FilterRuns {
+  std::string filter;
+  int particles = 0;
+  std::vector<Run> runs;
+
+  template <typename Value>
+  std::vector<double> values(Value value) const {
+    std::vector<double> out;
+    for (const Run& run : runs) out.push_back(value(run));
+    return out;
+  }
+};
+
+double mean(const std::vector<double>& values) {
+  double sum = 0;
+  for (const double v : values) sum += v;
+  return sum / static_cast<double>(values.size());
+}
+
+// "m" for one value, "m (lo–hi)" for several.
+std::string meanAndRange(const std::vector<double>& values, int decimals) {
+  const auto [lo, hi] = std::minmax_element(values.begin(), values.end());
+  if (values.size() == 1) return fmt::format("{:.{}f}", values[0], decimals);
+  return fmt::format("{:.{}f} ({:.{}f}–{:.{}f})", mean(values), decimals, *lo, decimals, *hi, decimals);
+}
+
+double maxJoint(const Run& r) { return r.evaluation.max_mm_avg; }
+double meanJoint(const Run& r) { return r.evaluation.mean_mm_avg; }
+double lostFrames(const Run& r) { return r.summary.lost; }
+double recoveries(const Run& r) { return r.evaluation.recoveries; }
+double framesPerSecond(const Run& r) { return r.summary.fps; }
+
+std::string markdownTable(const std::vector<FilterRuns>& filters, int seeds) {
   std::string table =
       "| filter | particles | evaluations/frame | max joint error (mm, avg) | mean joint error (mm, avg) | lost frames | "
       "recoveries | fps |\n|---|---:|---:|---:|---:|---:|---:|---:|\n";
-  for (const Run& r : runs) {
-    table += fmt::format("| {} | {} | {:.0f} | {:.1f} | {:.1f} | {} | {} | {:.1f} |\n", r.filter, r.particles, r.summary.particle_evals,
-                         r.evaluation.max_mm_avg, r.evaluation.mean_mm_avg, r.summary.lost, r.evaluation.recoveries, r.summary.fps);
+  for (const FilterRuns& f : filters) {
+    table += fmt::format("| {} | {} | {:.0f} | {} | {} | {} | {} | {} |\n", f.filter, f.particles, f.runs[0].summary.particle_evals,
+                         meanAndRange(f.values(maxJoint), 1), meanAndRange(f.values(meanJoint), 1),
+                         meanAndRange(f.values(lostFrames), seeds > 1 ? 1 : 0), meanAndRange(f.values(recoveries), seeds > 1 ? 1 : 0),
+                         meanAndRange(f.values(framesPerSecond), 1));
   }
+  if (seeds > 1) table += fmt::format("\nMeans over {} seeds, (lowest–highest) in brackets.\n", seeds);
   return table;
 }
 
 void runCompare(const GlobalOptions& global, const CompareCli& cli) {
   const std::filesystem::path dir = cli.output;
   io::checkOutputFolder(dir, cli.force);
-  std::vector<Run> runs;
+  std::vector<FilterRuns> filters;
   for (const std::string filter : {"vlmm", "apf", "condensation"}) {
     TrackSessionOptions options;
     options.sequence = cli.sequence;
@@ -53,36 +96,51 @@ void runCompare(const GlobalOptions& global, const CompareCli& cli) {
     options.tracker.filter = tracking::parseFilterKind(filter);
     options.tracker.particles = defaultParticles(options.tracker.filter);
     options.tracker.observation.voxel = cli.voxel;
-    options.tracker.seed = global.seed;
-    TrackSession session(global, options);
-    Run run{filter, options.tracker.particles, trackInto(session, cli.frames, dir / filter, cli.force), {}};
-    run.evaluation = io::evaluateRun(dir / filter, cli.sequence);
-    io::writeReport(run.evaluation, dir / filter, io::groundTruthPath(cli.sequence).string());
-    fmt::print(stderr, "{}: {}\n", filter, io::summaryLine(run.evaluation));
-    runs.push_back(std::move(run));
+    FilterRuns& runs = filters.emplace_back(FilterRuns{filter, options.tracker.particles, {}});
+    for (int s = 0; s < cli.seeds; ++s) {
+      options.tracker.seed = global.seed + static_cast<std::uint64_t>(s);
+      const std::filesystem::path out = dir / (cli.seeds == 1 ? filter : fmt::format("{}-seed{}", filter, options.tracker.seed));
+      TrackSession session(global, options);
+      Run run{options.tracker.seed, trackInto(session, cli.frames, out, cli.force), {}};
+      run.evaluation = io::evaluateRun(out, cli.sequence);
+      io::writeReport(run.evaluation, out, io::groundTruthPath(cli.sequence).string());
+      fmt::print(stderr, "{} (seed {}): {}\n", filter, run.seed, io::summaryLine(run.evaluation));
+      runs.runs.push_back(std::move(run));
+    }
   }
   nlohmann::ordered_json json = {{"format", "pirouette-compare 1"}, {"sequence", cli.sequence}, {"model", cli.model}};
   std::vector<std::pair<std::string, const io::Evaluation*>> curves;
-  for (const Run& r : runs) {
-    json["runs"][r.filter] = {{"particles", r.particles},
-                              {"particle_evals", r.summary.particle_evals},
-                              {"max_joint_mm_avg", r.evaluation.max_mm_avg},
-                              {"mean_joint_mm_avg", r.evaluation.mean_mm_avg},
-                              {"lost_frames", r.summary.lost},
-                              {"recoveries", r.evaluation.recoveries},
-                              {"fps", r.summary.fps},
-                              {"backend", r.summary.backend}};
-    curves.push_back({r.filter, &r.evaluation});
+  for (const FilterRuns& f : filters) {
+    nlohmann::ordered_json& entry = json["runs"][f.filter];
+    entry = {{"particles", f.particles},
+             {"particle_evals", f.runs[0].summary.particle_evals},
+             {"max_joint_mm_avg", mean(f.values(maxJoint))},
+             {"mean_joint_mm_avg", mean(f.values(meanJoint))},
+             {"lost_frames", mean(f.values(lostFrames))},
+             {"recoveries", mean(f.values(recoveries))},
+             {"fps", mean(f.values(framesPerSecond))},
+             {"backend", f.runs[0].summary.backend}};
+    if (cli.seeds > 1) {
+      for (const Run& r : f.runs) {
+        entry["seeds"].push_back({{"seed", r.seed},
+                                  {"max_joint_mm_avg", r.evaluation.max_mm_avg},
+                                  {"mean_joint_mm_avg", r.evaluation.mean_mm_avg},
+                                  {"lost_frames", r.summary.lost},
+                                  {"recoveries", r.evaluation.recoveries},
+                                  {"fps", r.summary.fps}});
+      }
+    }
+    curves.push_back({f.filter, &f.runs[0].evaluation});
   }
   io::writeFileAtomically(dir / "compare.json", json.dump(2) + "\n");
-  io::writeFileAtomically(dir / "compare.md", markdownTable(runs));
+  io::writeFileAtomically(dir / "compare.md", markdownTable(filters, cli.seeds));
   io::Plot plot = io::errorPlot(curves);
   io::writeFileAtomically(dir / "compare.svg", io::plotSvg(plot));
   if (!cv::imwrite((dir / "compare.png").string(), io::plotImage(plot)))
     throw Error(fmt::format("{}: cannot write", (dir / "compare.png").string()));
-  fmt::print("{}", markdownTable(runs));
-  fmt::print("compare max_joint_mm_avg vlmm={:.1f} apf={:.1f} condensation={:.1f}\n", runs[0].evaluation.max_mm_avg,
-             runs[1].evaluation.max_mm_avg, runs[2].evaluation.max_mm_avg);
+  fmt::print("{}", markdownTable(filters, cli.seeds));
+  fmt::print("compare max_joint_mm_avg vlmm={:.1f} apf={:.1f} condensation={:.1f}\n", mean(filters[0].values(maxJoint)),
+             mean(filters[1].values(maxJoint)), mean(filters[2].values(maxJoint)));
 }
 
 }  // namespace
@@ -96,6 +154,9 @@ void addCompareCommand(CLI::App& app, const GlobalOptions& global) {
   compare->add_option("--frames", cli->frames, "A:B compares on frames A..B-1; A: to the end");
   compare->add_option("--voxel", cli->voxel, "Visual hull voxel size (m)")->capture_default_str();
   compare->add_option("--foreground", cli->foreground, "auto | silhouettes | background")->capture_default_str();
+  compare->add_option("--seeds", cli->seeds, "Runs per filter, seeds --seed, --seed + 1, ...: the table gives their means and ranges")
+      ->check(CLI::Range(1, 100))
+      ->capture_default_str();
   compare->add_flag("--force", cli->force, "Replace the files of an earlier comparison");
   compare->callback([cli, &global] { runCompare(global, *cli); });
 }

@@ -89,7 +89,9 @@ TEST_F(CliTrack, TracksTheTestPhraseWithoutGroundTruthAndScoresIt) {
   const auto frames = track(dir_ / "out");
   EXPECT_EQ(frames.size(), static_cast<std::size_t>(kFrames));
   for (const auto& frame : frames) {
-    if (frame.at("lost").get<bool>()) EXPECT_TRUE(frame.at("recovered").get<bool>()) << "frame " << frame.at("frame");
+    if (frame.at("lost").get<bool>()) {
+      EXPECT_TRUE(frame.at("recovered").get<bool>()) << "frame " << frame.at("frame");
+    }
   }
   const auto scored = runCli("eval " + d + "/out " + d + "/seq");
   ASSERT_EQ(scored.exit_code, 0) << scored.err;
@@ -119,7 +121,9 @@ TEST_F(CliTrack, ABlackoutIsFlaggedLostAndRecoveredFrom) {
   for (const auto& frame : frames) {
     const int f = frame.at("frame");
     if (f < kBlackoutFirst) {  // lost only when its own search found the body again (above)
-      if (frame.at("lost").get<bool>()) EXPECT_TRUE(frame.at("recovered").get<bool>()) << "frame " << f;
+      if (frame.at("lost").get<bool>()) {
+        EXPECT_TRUE(frame.at("recovered").get<bool>()) << "frame " << f;
+      }
     } else if (f < kBlackoutEnd) {
       EXPECT_TRUE(frame.at("lost").get<bool>()) << "frame " << f;
       EXPECT_FALSE(frame.at("recovered").get<bool>()) << "frame " << f;
@@ -214,6 +218,40 @@ TEST_F(CliTrack, BenchTrackReportsEveryStageOnBothBackends) {
     }
   }
   EXPECT_EQ(runCli("bench track " + d + "/seq --model " + d + "/model.motion --particles 10,x").exit_code, 1);
+}
+
+// compare --seeds: every filter once per seed into its own folder, and the table's figures the
+// means of those runs' own reports.
+TEST_F(CliTrack, CompareWithSeveralSeedsAveragesTheRunsOfEachSeed) {
+  const std::filesystem::path out = dir_ / "compare";
+  const auto compared = runCli("--seed 3 compare " + (dir_ / "seq").string() + " --model " + dir_.string() + "/model.motion -o " +
+                               out.string() + " --frames 0:4 --seeds 2");
+  ASSERT_EQ(compared.exit_code, 0) << compared.err;
+  std::ifstream file(out / "compare.json");
+  const auto json = nlohmann::json::parse(file);
+  for (const std::string filter : {"vlmm", "apf", "condensation"}) {
+    SCOPED_TRACE(filter);
+    const auto& run = json.at("runs").at(filter);
+    ASSERT_EQ(run.at("seeds").size(), 2u);
+    double sum = 0;
+    for (int s = 0; s < 2; ++s) {
+      const auto& seeded = run.at("seeds")[s];
+      EXPECT_EQ(seeded.at("seed").get<int>(), 3 + s);
+      std::ifstream report(out / (filter + "-seed" + std::to_string(3 + s)) / "report.json");
+      ASSERT_TRUE(report) << "no report for seed " << 3 + s;
+      const double own = nlohmann::json::parse(report).at("summary").at("max_joint_mm_avg").get<double>();
+      EXPECT_NEAR(seeded.at("max_joint_mm_avg").get<double>(), own, 1e-3);
+      sum += seeded.at("max_joint_mm_avg").get<double>();
+    }
+    EXPECT_NEAR(run.at("max_joint_mm_avg").get<double>(), sum / 2, 1e-9);
+    EXPECT_NEAR(summaryValue(compared.out, filter), sum / 2, 0.05) << compared.out;
+  }
+  EXPECT_NE(compared.out.find("Means over 2 seeds"), std::string::npos) << compared.out;
+  EXPECT_TRUE(std::filesystem::exists(out / "compare.png"));
+  const auto bad = runCli("compare " + (dir_ / "seq").string() + " --model " + dir_.string() + "/model.motion -o " +
+                          (dir_ / "bad_compare").string() + " --seeds 0");
+  EXPECT_NE(bad.exit_code, 0);
+  EXPECT_NE(bad.err.find("--seeds"), std::string::npos) << bad.err;
 }
 
 TEST_F(CliTrack, BadInputsAreClearErrors) {
