@@ -4,7 +4,7 @@
 // how many they are (pipelines/blob_em/blob_em.h fits a voxel of weight w as w copies of it).
 //
 // Why: blob EM costs voxels × blobs × hypotheses × iterations, and with 2 cm voxels it was the
-// tracker's slowest stage (41 ms of ~110 per frame on lavapipe). A body's blobs are 4–15 cm
+// tracker's slowest stage (30 ms of ~90 per frame on lavapipe). A body's blobs are 4–15 cm
 // across, so 2 × 2 × 2 blocks keep their means (a centroid is exact) and cost their covariances
 // only the spread inside a block, which the fit's floor puts back: a full block of side b = k s
 // has the spread of a voxel of side b, b²/12 per axis. The hull keeps its fine voxels, and with
