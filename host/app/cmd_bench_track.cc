@@ -27,6 +27,7 @@ namespace {
 struct BenchTrackCli {
   std::string sequence, model, frames = "0:20", particles = "250,1000,4000";
   double follow = 0;
+  int em_block = tracking::ObserverOptions().fit_block;
   bool json = false;
 };
 
@@ -54,6 +55,7 @@ nlohmann::ordered_json benchOne(const GlobalOptions& global, const BenchTrackCli
   options.model = cli.model;
   options.follow = cli.follow;
   options.tracker.particles = particles;
+  options.tracker.observation.fit_block = cli.em_block;
   options.tracker.seed = global.seed;
   TrackSession session(global, options);
   const auto [first, end] = frameRange(cli.frames, session.sequence().frameCount());
@@ -134,6 +136,9 @@ void addBenchTrackCommand(CLI::App& bench, const GlobalOptions& global) {
   track->add_option("--particles", cli->particles, "Particle counts, comma-separated")->capture_default_str();
   track->add_option("--follow", cli->follow, "Carve a box this wide (m) around the subject (0: the whole capture volume)")
       ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+  track->add_option("--em-block", cli->em_block, "Blob EM fits blocks of K x K x K voxels, each as one weighted voxel (as in track)")
+      ->check(CLI::Range(1, 8))
       ->capture_default_str();
   track->add_flag("--json", cli->json, "One JSON object on stdout");
   track->callback([cli, &global] { runBenchTrack(global, *cli); });

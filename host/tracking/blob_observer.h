@@ -62,10 +62,11 @@ struct ObserverOptions {
 
 // Which voxels a fit runs on. kFrame, the summary of fit_block³ blocks, for the fits of every
 // frame; kFull, every voxel, for what has to be right once: searches and appearance learning.
-// Measured with fit_block = 2 on lavapipe: blob EM per frame 30 → 7 ms and the tracker 11 → 19 fps
-// on the studio's test phrase (bench track, 1000 particles). The cost: at the true poses of CMU 60_12 frames 0–59 the share of
-// observed blobs within 3 cm of the model's fell from 0.56 to 0.41 and D_KL(F‖G) rose from ~0.5
-// to ~0.8 (the studio's phrase: 0.558 → 0.546), so the failure test flags more frames. After the
+// Measured with fit_block = 2 on lavapipe (bench track, studio's test phrase, 1000 particles,
+// frames 0:40 with frame 0's search): blob EM per frame 31 → 7 ms, the tracker 11 → 16 fps.
+// The cost: at the true poses of CMU 60_12 frames 0–59 the share of observed blobs within 3 cm
+// of the model's fell from 0.56 to 0.41 and D_KL(F‖G) rose from ~0.5 to ~0.8 (the studio's
+// phrase: 0.558 → 0.546), so the failure test flags more frames. After the
 // jump cut of tests/cli/track_test.cc a search on the summary stayed lost at 890 mm; on every
 // voxel it recovers (136 mm). Tracking 150 frames, average max-joint mm, every voxel / summary
 // with searches on every voxel: studio phrase 137, 143 / 177, 257 (seeds 1, 2); CMU 60_12
