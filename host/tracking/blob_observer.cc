@@ -99,13 +99,14 @@ void BlobObserver::writeVoxels(Detail detail, std::uint32_t hypotheses) {
     fitter_.resize(std::max(fitter_.maxVoxels(), count + count / 2), hypotheses, blobs);
     written_.reset();
   }
-  if (written_ == detail) return;
+  const Detail stored = &voxels == &full_.voxels ? Detail::kFull : Detail::kFrame;  // with fit_block 1 both are full_
+  if (written_ == stored) return;
   std::span<blob_em::EmVoxel> slots = fitter_.voxels();
   for (std::uint32_t i = 0; i < count; ++i) {
     slots[i] = blob_em::packVoxel(voxels.positions[i].cast<double>(), voxels.colours[i].cast<double>(), voxels.weights[i]);
   }
   fitter_.setVoxelCount(count);
-  written_ = detail;
+  written_ = stored;
 }
 
 BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector<double>* scores, Detail detail) {
