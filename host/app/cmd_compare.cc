@@ -5,7 +5,7 @@
 //
 // `--seeds N` runs every filter with N seeds (--seed, --seed + 1, …) into DIR/<filter>-seed<S>/
 // and puts their means in the table, with the range over seeds: a filter's error on one run
-// can swing by 100 mm and more with the seed alone (CMU 135_04, VLMM: 179–411 mm), so a claim
+// can swing by 100 mm and more with the seed alone (CMU 135_04, VLMM, seeds 1–3: 219–402 mm), so a claim
 // that one filter beats another needs more than one run. The plot shows the first seed's runs.
 #include <algorithm>
 #include <cstdint>

@@ -77,13 +77,16 @@ Presence BlobObserver::load(const Voxels& voxels) {
   fit_options_.outlier_weight = options_.outlier_weight;
   fit_options_.outlier_log_density = -std::log(box);
   fit_options_.colour_floor = kColourFloor;
-  for (auto [target, block] : {std::pair{&full_, 1}, std::pair{&summary_, options_.fit_block}}) {
-    if (target == &summary_ && block == 1) break;  // the summary is the voxels: kFrame reads full_
-    target->voxels = summariseVoxels(voxels, options_.voxel, block);
-    target->single = singleGaussianLogLikelihood(target->voxels);
-  }
+  full_ = detailedVoxels(voxels, 1);
+  if (options_.fit_block > 1) summary_ = detailedVoxels(voxels, options_.fit_block);  // else kFrame reads full_
   loaded_ = true;
   return Presence::kBody;
+}
+
+BlobObserver::Detailed BlobObserver::detailedVoxels(const Voxels& voxels, int block) const {
+  Detailed detailed{summariseVoxels(voxels, options_.voxel, block)};
+  detailed.single = singleGaussianLogLikelihood(detailed.voxels);
+  return detailed;
 }
 
 const BlobObserver::Detailed& BlobObserver::detailed(Detail detail) const {

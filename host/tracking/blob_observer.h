@@ -55,7 +55,7 @@ struct ObserverOptions {
   double voxel = 0.02;           // m, the hull's voxel size
   // Every frame's blob EM runs on blocks of fit_block³ voxels merged into one weighted voxel
   // (tracking/voxel_summary.h); 1: on the voxels themselves. Searches and appearance learning
-  // always fit every voxel. 1 by default: 2 makes the tracker ~2× faster, but on the studio's
+  // always fit every voxel. 1 by default: 2 makes the tracker ~1.4× faster, but on the studio's
   // test phrase and CMU 60_12 its error grew (see Detail).
   int fit_block = 1;
 };
@@ -117,6 +117,7 @@ class BlobObserver {
     double single = 0;
   };
   static double singleGaussianLogLikelihood(const VoxelSummary& voxels);
+  Detailed detailedVoxels(const Voxels& voxels, int block) const;  // the summary of `block`³ blocks
   const Detailed& detailed(Detail detail) const;
   void writeVoxels(Detail detail, std::uint32_t hypotheses);  // into the fitter, sized for them
 
