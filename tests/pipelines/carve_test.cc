@@ -43,15 +43,37 @@ std::vector<vision::Camera> ringOfCameras(int count, int width, int height, std:
   return cameras;
 }
 
-// Random filled ellipses around where the volume's middle projects: silhouettes with
-// structure at every scale of the hierarchy.
-cv::Mat blobMask(const vision::Camera& camera, std::mt19937_64& rng) {
+// Silhouettes of a few random balls around the volume's middle, the same balls in every camera
+// so the hull is never empty, plus per-camera clutter ellipses the other cameras carve away:
+// structure at every scale of the hierarchy. (Independent random masks per camera could
+// intersect in nothing, which once made these tests compare two empty hulls.)
+struct Ball {
+  Eigen::Vector3d centre;
+  double radius;
+};
+
+std::vector<Ball> randomBalls(std::mt19937_64& rng) {
+  std::normal_distribution<double> spread(0, 0.25);
+  std::uniform_real_distribution<double> radius(0.08, 0.3);
+  std::vector<Ball> balls;
+  for (int b = 0; b < 5; ++b) balls.push_back({Eigen::Vector3d(spread(rng), spread(rng), 1 + spread(rng)), radius(rng)});
+  return balls;
+}
+
+cv::Mat blobMask(const vision::Camera& camera, const std::vector<Ball>& balls, std::mt19937_64& rng) {
   cv::Mat mask = cv::Mat::zeros(camera.height, camera.width, CV_8UC1);
-  const Eigen::Vector2d centre = *camera.project({0, 0, 1});
+  for (const Ball& ball : balls) {
+    const Eigen::Vector2d centre = *camera.project(ball.centre);
+    // The disc a little wider than the ball's outline (f r / depth), so the ball is inside the hull
+    // despite the lens distortion.
+    const double pixels = 1.1 * camera.K(0, 0) * ball.radius / camera.toCamera(ball.centre).z();
+    cv::circle(mask, cv::Point(int(centre.x()), int(centre.y())), int(std::ceil(pixels)), cv::Scalar(255), cv::FILLED);
+  }
+  const Eigen::Vector2d middle = *camera.project({0, 0, 1});
   std::normal_distribution<double> spread(0, 0.12 * camera.height);
   std::uniform_real_distribution<double> axis(2, 0.15 * camera.height), angle(0, 180);
-  for (int e = 0; e < 6; ++e)
-    cv::ellipse(mask, cv::Point(int(centre.x() + spread(rng)), int(centre.y() + spread(rng))),
+  for (int e = 0; e < 3; ++e)
+    cv::ellipse(mask, cv::Point(int(middle.x() + spread(rng)), int(middle.y() + spread(rng))),
                 cv::Size(int(axis(rng)), int(axis(rng))), angle(rng), 0, 360, cv::Scalar(255), cv::FILLED);
   return mask;
 }
@@ -77,10 +99,11 @@ TEST_F(CarveParity, SilhouettesGiveTheSameVoxels) {
   for (int trial = 0; trial < 3; ++trial) {
     const auto cameras = ringOfCameras(4, 160 + 40 * trial, 120 + 30 * trial, rng);
     const CarveGrid grid = CarveGrid::fit(kVolume, 0.04 / (1 + trial % 2));
+    const std::vector<Ball> balls = randomBalls(rng);
     std::vector<cv::Mat> images, masks;
     for (const auto& camera : cameras) {
       images.push_back(noiseImage(camera.width, camera.height));
-      masks.push_back(blobMask(camera, rng));
+      masks.push_back(blobMask(camera, balls, rng));
     }
     cpu.configure(cameras, grid, nullptr);
     vulkan.configure(cameras, grid, nullptr);
@@ -101,6 +124,7 @@ TEST_F(CarveParity, BackgroundModelGivesTheSameVoxels) {
   cv::theRNG().state = seed;
   const auto cameras = ringOfCameras(4, 200, 150, rng);
   const CarveGrid grid = CarveGrid::fit(kVolume, 0.03);
+  const std::vector<Ball> balls = randomBalls(rng);
   std::vector<vision::BackgroundModel> models;
   std::vector<cv::Mat> images;
   for (const auto& camera : cameras) {
@@ -117,7 +141,7 @@ TEST_F(CarveParity, BackgroundModelGivesTheSameVoxels) {
     models.push_back(vision::BackgroundModel::learn(empty));
     // The frame: the plate with coloured blobs where the silhouette is and a shadow beside it.
     cv::Mat frame = plate.clone();
-    const cv::Mat mask = blobMask(camera, rng);
+    const cv::Mat mask = blobMask(camera, balls, rng);
     frame.setTo(cv::Scalar(40, 200, 90), mask);
     cv::Mat shadow = cv::Mat::zeros(mask.size(), CV_8UC1);
     cv::rectangle(shadow, cv::Rect(0, camera.height * 3 / 4, camera.width, camera.height / 4), cv::Scalar(255), cv::FILLED);
@@ -161,13 +185,14 @@ TEST(Carve, TheClassifiedWindowsHoldEveryFootprint) {
   std::mt19937_64 rng(seed);
   cv::theRNG().state = seed;
   const auto cameras = ringOfCameras(4, 200, 150, rng);
+  const std::vector<Ball> balls = randomBalls(rng);
   std::vector<cv::Mat> images, masks;
   for (const auto& camera : cameras) {
     images.push_back(noiseImage(camera.width, camera.height));
     // The blobs plus sparse speckle everywhere, outside the windows too.
     cv::Mat speckle(camera.height, camera.width, CV_8UC1);
     cv::randu(speckle, cv::Scalar(0), cv::Scalar(256));
-    masks.push_back(blobMask(camera, rng) | (speckle > 240));
+    masks.push_back(blobMask(camera, balls, rng) | (speckle > 240));
   }
   CarveCpu windowed;
   windowed.configure(cameras, CarveGrid::fit(kVolume, 0.03), nullptr);
