@@ -112,27 +112,12 @@ void BlobObserver::writeVoxels(Detail detail, std::uint32_t hypotheses) {
   written_ = stored;
 }
 
-BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector<double>* scores, Detail detail) {
-  if (!loaded_) throw Error("blob EM before any voxels were loaded");
-  if (poses.empty()) throw Error("blob EM needs at least one hypothesis");
-  const auto blobs = static_cast<std::uint32_t>(appearance_.size());
-  const auto hypotheses = static_cast<std::uint32_t>(poses.size());
-  writeVoxels(detail, hypotheses);
-  fit_options_.voxel_size = detailed(detail).voxels.block_size;
-  std::vector<std::vector<Blob>> starts(hypotheses);
-  for (std::uint32_t h = 0; h < hypotheses; ++h) {
-    const auto placed = appearance_.place(body::forwardKinematics(subject_, poses[h]));
-    for (std::uint32_t b = 0; b < blobs; ++b) {
-      ColourBlob blob = placed[b];
-      starts[h].push_back({blob.shape, blob.weight});
-      blob.weight *= 1.0 - fit_options_.outlier_weight;
-      fitter_.initialBlob(h, b) = blob_em::packBlob(blob);
-    }
-  }
-  const blob_em::BlobFitResult& results = fitter_.run(fit_options_);
-  // How far EM had to pull each hypothesis' blobs: D_KL(F_h‖G_h) of eq. 6.
-  std::vector<double> divergence(hypotheses);
-  for (std::uint32_t h = 0; h < hypotheses; ++h) {
+namespace {
+
+// D_KL(F_h‖G_h) of eq. 6 for every hypothesis fitted: how far EM pulled its blobs.
+std::vector<double> divergences(const blob_em::BlobFitResult& results, const std::vector<std::vector<Blob>>& starts) {
+  std::vector<double> divergence(results.hypotheses.size());
+  for (std::size_t h = 0; h < divergence.size(); ++h) {
     const std::vector<ColourBlob>& fitted = results.hypotheses[h].blobs;
     double total = 0;
     for (const ColourBlob& g : fitted) total += g.weight;
@@ -144,19 +129,78 @@ BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector
     }
     divergence[h] = usable ? matchedMixtureKl(starts[h], observed) : INFINITY;
   }
-  // Among the fits that explain the voxels about as well as the best one, the most consistent.
+  return divergence;
+}
+
+// Among the fits that explain the voxels about as well as the best one, the most consistent:
+// −D_KL per hypothesis, −∞ for those that explain the voxels too poorly.
+std::vector<double> scoresOf(const blob_em::BlobFitResult& results, const std::vector<double>& divergence) {
   double best_fit = -INFINITY;
   for (const auto& h : results.hypotheses) best_fit = std::max(best_fit, h.log_likelihood_per_voxel);
-  std::vector<double> score(hypotheses);
-  for (std::uint32_t h = 0; h < hypotheses; ++h) {
+  std::vector<double> score(divergence.size());
+  for (std::size_t h = 0; h < score.size(); ++h) {
     const bool explains = results.hypotheses[h].log_likelihood_per_voxel >= best_fit - kFitTolerance;
     score[h] = explains && std::isfinite(divergence[h]) ? -divergence[h] : -INFINITY;
   }
-  const auto best = static_cast<std::uint32_t>(std::max_element(score.begin(), score.end()) - score.begin());
+  return score;
+}
+
+std::uint32_t bestOf(const std::vector<double>& score) {
+  return static_cast<std::uint32_t>(std::max_element(score.begin(), score.end()) - score.begin());
+}
+
+}  // namespace
+
+BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector<double>* scores, Detail detail) {
+  if (!loaded_) throw Error("blob EM before any voxels were loaded");
+  if (poses.empty()) throw Error("blob EM needs at least one hypothesis");
+  const auto blobs = static_cast<std::uint32_t>(appearance_.size());
+  const auto hypotheses = static_cast<std::uint32_t>(poses.size());
+  writeVoxels(detail, hypotheses);
+  fit_options_.voxel_size = detailed(detail).voxels.block_size;
+  fit_options_.hypotheses = 0;
+  std::vector<std::vector<Blob>> starts(hypotheses);
+  for (std::uint32_t h = 0; h < hypotheses; ++h) {
+    const auto placed = appearance_.place(body::forwardKinematics(subject_, poses[h]));
+    for (std::uint32_t b = 0; b < blobs; ++b) {
+      ColourBlob blob = placed[b];
+      starts[h].push_back({blob.shape, blob.weight});
+      blob.weight *= 1.0 - fit_options_.outlier_weight;
+      fitter_.initialBlob(h, b) = blob_em::packBlob(blob);
+    }
+  }
+  const std::uint32_t iterations = fit_options_.iterations;
+  bool prune = detail == Detail::kFrame && hypotheses > 1 && options_.prune_after > 0 &&
+               static_cast<std::uint32_t>(options_.prune_after) < iterations;
+  if (prune) fit_options_.iterations = static_cast<std::uint32_t>(options_.prune_after);
+  const blob_em::BlobFitResult* results = &fitter_.run(fit_options_);
+  std::vector<double> divergence = divergences(*results, starts);
+  std::vector<double> score = scoresOf(*results, divergence);
+  std::uint32_t best = bestOf(score);
+  if (prune && !std::isfinite(score[best])) {  // no start usable yet: all of them go the whole way
+    prune = false;
+    fit_options_.iterations = iterations;
+    results = &fitter_.run(fit_options_);
+    divergence = divergences(*results, starts);
+    score = scoresOf(*results, divergence);
+    best = bestOf(score);
+  }
   if (scores) *scores = score;
-  const double log_likelihood = results.hypotheses[best].log_likelihood_per_voxel;
-  return {results.hypotheses[best].blobs, log_likelihood, log_likelihood - detailed(detail).single, divergence[best],
-          static_cast<int>(best)};
+  const blob_em::HypothesisFit* chosen = &results->hypotheses[best];
+  if (prune) {
+    // Only the chosen start goes on: the choice after prune_after iterations was the choice
+    // after all of them on every frame measured (see ObserverOptions::prune_after).
+    fitter_.continueFrom(best);
+    fit_options_.iterations = iterations - fit_options_.iterations;
+    fit_options_.hypotheses = 1;
+    results = &fitter_.run(fit_options_);
+    chosen = &results->hypotheses[0];
+    divergence[best] = divergences(*results, {starts[best]})[0];
+  }
+  fit_options_.iterations = iterations;
+  fit_options_.hypotheses = 0;
+  const double log_likelihood = chosen->log_likelihood_per_voxel;
+  return {chosen->blobs, log_likelihood, log_likelihood - detailed(detail).single, divergence[best], static_cast<int>(best)};
 }
 
 std::string BlobObserver::lostReason(const BlobFit& fit) const {

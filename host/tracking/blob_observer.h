@@ -42,6 +42,12 @@ struct ObserverOptions {
   // arms' squared colour–position correlation is 0.61–0.63 after one iteration, 0.09–0.26
   // after five. At an estimated pose EM must be free to move the blobs onto the body.
   int learn_iterations = 1;
+  // A frame's fit runs every start for this many EM iterations, then only the one chosen (see
+  // BlobObserver::fit) for the rest; 0: every start runs every iteration. Searches and
+  // appearance learning always run every start to the end. Measured with 1 (VLMM, seed 1,
+  // 150 frames; the studio's test phrase and CMU 60_12, 94_13, 135_04): the start chosen after
+  // one iteration was the start chosen after five on all 968 frames (always the last estimate).
+  int prune_after = 1;
   double outlier_weight = 0.05;  // the visual hull's ghost volume, for blob EM
   double lost_gain = 0.25;       // nats per voxel over one Gaussian; below: lost
   // D_KL(F_h‖G_h) of the chosen start above which every start was wrong: EM had to pull the

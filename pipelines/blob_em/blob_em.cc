@@ -131,6 +131,10 @@ void BlobFitter::setVoxelCount(uint32_t count) {
 
 const BlobFitResult& BlobFitter::run(const FitOptions& options) {
   checkOptions(options);
+  if (options.hypotheses > hypotheses_)
+    throw Error(fmt::format("blob_em: fitting {} hypotheses, but the pass was sized for {}", options.hypotheses, hypotheses_));
+  fitted_hypotheses_ = options.hypotheses > 0 ? options.hypotheses : hypotheses_;
+  result_.hypotheses.resize(fitted_hypotheses_, HypothesisFit{std::vector<ColourBlob>(blobs_), 0.0, 0.0});
   checkInitialWeights(options);
   const double total_weight = totalVoxelWeight();
   fit(options);
@@ -154,7 +158,7 @@ double BlobFitter::totalVoxelWeight() {
 
 void BlobFitter::checkInitialWeights(const FitOptions& options) {
   const std::span<EmBlob> initial = initialBlobs();
-  for (uint32_t h = 0; h < hypotheses_; ++h) {
+  for (uint32_t h = 0; h < fitted_hypotheses_; ++h) {
     double sum = 0.0;
     for (uint32_t j = 0; j < blobs_; ++j) sum += initial[BLOB_EM_BLOB_INDEX(std::size_t{h}, j, blobs_)].shape_whiten_diag.w;
     if (!(std::abs(sum - (1.0 - options.outlier_weight)) <= kWeightSumTolerance)) {
@@ -166,9 +170,18 @@ void BlobFitter::checkInitialWeights(const FitOptions& options) {
 
 void BlobFitter::pickBest() {
   result_.best = 0;
-  for (uint32_t h = 1; h < hypotheses_; ++h) {
+  for (uint32_t h = 1; h < fitted_hypotheses_; ++h) {
     if (result_.hypotheses[h].log_likelihood > result_.hypotheses[result_.best].log_likelihood) result_.best = h;
   }
+}
+
+void BlobFitter::continueFrom(uint32_t hypothesis) {
+  if (hypothesis >= result_.hypotheses.size())
+    throw Error(fmt::format("blob_em: hypothesis {} was not fitted by the last run", hypothesis));
+  // Packed first, stored after: a blob that cannot be packed leaves the initial blobs as they were.
+  std::vector<EmBlob> packed;
+  for (const ColourBlob& blob : result_.hypotheses[hypothesis].blobs) packed.push_back(packBlob(blob));
+  std::copy(packed.begin(), packed.end(), initialBlobs().begin());
 }
 
 std::unique_ptr<BlobFitter> createBlobFitter(const gpu::Backend& backend) {

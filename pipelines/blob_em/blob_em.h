@@ -45,6 +45,11 @@ struct FitOptions {
   double voxel_size = 0.02;          // s (m): Σ_j gets (s²/12)·I
   double colour_floor = 0.02;        // σ_c: Λ_j gets σ_c²·I
   double min_count = 3.0;            // blobs with fewer voxels (Σ r) keep their parameters
+  // Fits only the first this many of the hypotheses the pass was sized for (0: all of them), so
+  // one hypothesis can go on from where a run of all of them left it (continueFrom) without
+  // resizing. The initial blobs of the hypotheses left out are undefined after such a run (the
+  // Vulkan pass stores the fitted blobs over them).
+  uint32_t hypotheses = 0;
 };
 
 struct HypothesisFit {
@@ -87,9 +92,17 @@ class BlobFitter {
     return initialBlobs()[BLOB_EM_BLOB_INDEX(std::size_t{hypothesis}, blob, blobs_)];
   }
 
-  // Fits every hypothesis. Throws Error for options out of range, a voxel weight that is not a
-  // finite number > 0, or a hypothesis whose weights do not sum to 1 − π₀. The result stays valid until the next resize() or run().
+  // Fits every hypothesis (or the first options.hypotheses): the result has one entry per
+  // hypothesis fitted. Throws Error for options out of range, a voxel weight that is not a
+  // finite number > 0, or a hypothesis whose weights do not sum to 1 − π₀. The result stays
+  // valid until the next resize() or run().
   const BlobFitResult& run(const FitOptions& options);
+  // Makes the blobs the last run() fitted for `hypothesis` the initial blobs of hypothesis 0, so
+  // that a run with options.hypotheses = 1 goes on with its EM (k iterations, then this and m
+  // more, fit as k + m iterations would, up to rounding the blobs to float once more). Throws
+  // Error for a hypothesis the last run did not fit, or fitted blobs that cannot start EM (a
+  // starved blob's singular covariance).
+  void continueFrom(uint32_t hypothesis);
 
   virtual std::string name() const = 0;
   // Per-stage times of the last run(): device timestamps on Vulkan, wall clock on the CPU.
@@ -103,6 +116,7 @@ class BlobFitter {
   uint32_t hypotheses_ = 0;
   uint32_t blobs_ = 0;
   uint32_t voxel_count_ = 0;
+  uint32_t fitted_hypotheses_ = 0;  // of this run(): the first this many are fitted
   BlobFitResult result_;
 
  private:

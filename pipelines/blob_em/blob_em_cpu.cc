@@ -85,7 +85,7 @@ void BlobFitterCpu::fit(const FitOptions& options) {
     colours_[i] = {voxels_[i].colour.x, voxels_[i].colour.y, voxels_[i].colour.z};
     weights_[i] = voxels_[i].position.w;
   }
-  parallelFor(hypotheses_, [&](std::size_t begin, std::size_t end) {
+  parallelFor(fitted_hypotheses_, [&](std::size_t begin, std::size_t end) {
     for (std::size_t h = begin; h < end; ++h) fitHypothesis(static_cast<uint32_t>(h), options);
   }, 1);
   timings_ = {{"blob_em", watch.seconds() * 1e3}};

@@ -72,8 +72,10 @@ void BlobFitterVulkan::fit(const FitOptions& options) {
 
 void BlobFitterVulkan::record(const FitOptions& options) {
   const uint32_t tiles = tilesFor(voxel_count_);
-  const uint32_t fitted_offset = hypotheses_ * blobs_;
-  EmParams params = paramsFor(options, voxel_count_, hypotheses_, blobs_);
+  // With fewer hypotheses fitted than sized for, the fitted blobs follow those hypotheses'
+  // initial ones (the layout of a pass sized for that many).
+  const uint32_t fitted_offset = fitted_hypotheses_ * blobs_;
+  EmParams params = paramsFor(options, voxel_count_, fitted_hypotheses_, blobs_);
   batch_.begin();
   batch_.beginStage("blob_em");
   for (uint32_t iteration = 0; iteration < options.iterations; ++iteration) {
@@ -81,7 +83,7 @@ void BlobFitterVulkan::record(const FitOptions& options) {
     params.mode = BLOB_EM_MODE_FIT;
     batch_.dispatch(accumulate_, gpu::CommandBatch::bytesOf(params), tiles);
     batch_.barrier();
-    batch_.dispatch(update_, gpu::CommandBatch::bytesOf(params), hypotheses_);
+    batch_.dispatch(update_, gpu::CommandBatch::bytesOf(params), fitted_hypotheses_);
     batch_.barrier();
   }
   params.previous_offset = options.iterations == 0 ? 0 : fitted_offset;
@@ -92,10 +94,10 @@ void BlobFitterVulkan::record(const FitOptions& options) {
 
 // The fitted blobs (the initial ones after 0 iterations) and L, the voxels' w ln p added in double.
 void BlobFitterVulkan::readResults(uint32_t iterations) {
-  const std::size_t blobs = std::size_t{hypotheses_} * blobs_;
+  const std::size_t blobs = std::size_t{fitted_hypotheses_} * blobs_;
   const auto fitted = buffers_->blobs.view<EmBlob>(2 * blobs).subspan(iterations > 0 ? blobs : 0, blobs);
-  const auto densities = buffers_->densities.view<float>(std::size_t{voxel_count_} * hypotheses_);
-  for (uint32_t h = 0; h < hypotheses_; ++h) {
+  const auto densities = buffers_->densities.view<float>(std::size_t{voxel_count_} * fitted_hypotheses_);
+  for (uint32_t h = 0; h < fitted_hypotheses_; ++h) {
     HypothesisFit& fit = result_.hypotheses[h];
     for (uint32_t j = 0; j < blobs_; ++j) fit.blobs[j] = unpackBlob(fitted[BLOB_EM_BLOB_INDEX(std::size_t{h}, j, blobs_)]);
     fit.log_likelihood = 0.0;
@@ -103,7 +105,8 @@ void BlobFitterVulkan::readResults(uint32_t iterations) {
   const auto voxels = buffers_->voxels.view<EmVoxel>(voxel_count_);
   for (uint32_t i = 0; i < voxel_count_; ++i) {
     const double weight = voxels[i].position.w;
-    for (uint32_t h = 0; h < hypotheses_; ++h) result_.hypotheses[h].log_likelihood += weight * densities[std::size_t{i} * hypotheses_ + h];
+    for (uint32_t h = 0; h < fitted_hypotheses_; ++h)
+      result_.hypotheses[h].log_likelihood += weight * densities[std::size_t{i} * fitted_hypotheses_ + h];
   }
 }
 

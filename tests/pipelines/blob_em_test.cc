@@ -466,6 +466,44 @@ INSTANTIATE_TEST_SUITE_P(BlobEmSizes, BlobEmParity,
                                   std::to_string(c.blobs) + (c.ghosts ? "_ghosts" : "") + (c.weighted ? "_weighted" : "");
                          });
 
+// A fit of every start for one iteration, then of one of them alone from where it was left
+// (what the tracker does each frame), ends where that start's whole fit ends: on both backends,
+// up to rounding the blobs to float at the seam, and the two backends agree on it.
+class BlobEmContinuation : public testing::VulkanTest {};
+
+TEST_F(BlobEmContinuation, OneIterationOfAllThenOneStartAloneIsThatStartsWholeFit) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  constexpr uint32_t kHypotheses = 4, kChosen = 2;
+  BlobFitterCpu cpu;
+  cpu.resize(3000, kHypotheses, 17);
+  fillSyntheticProblem(cpu, rng, 3000);
+  BlobFitterVulkan vulkan(sharedContext());
+  copyInputs(cpu, vulkan);
+  const std::vector<EmBlob> initial(cpu.initialBlobs().begin(), cpu.initialBlobs().end());
+  std::vector<BlobFitResult> continued;
+  for (BlobFitter* fitter : {static_cast<BlobFitter*>(&cpu), static_cast<BlobFitter*>(&vulkan)}) {
+    SCOPED_TRACE(fitter->name());
+    std::copy(initial.begin(), initial.end(), fitter->initialBlobs().begin());
+    FitOptions options;
+    const BlobFitResult whole = fitter->run(options);  // a copy: the next runs reuse the result
+    std::copy(initial.begin(), initial.end(), fitter->initialBlobs().begin());
+    options.iterations = 1;
+    EXPECT_EQ(fitter->run(options).hypotheses.size(), kHypotheses);
+    fitter->continueFrom(kChosen);
+    options.iterations = 4;
+    options.hypotheses = 1;
+    const BlobFitResult& rest = fitter->run(options);
+    ASSERT_EQ(rest.hypotheses.size(), 1u);
+    EXPECT_EQ(rest.best, 0u);
+    BlobFitResult expected;
+    expected.hypotheses = {whole.hypotheses[kChosen]};
+    expectSameFit(expected, rest, ParityTolerance{});
+    continued.push_back(rest);
+  }
+  expectSameFit(continued[0], continued[1], ParityTolerance{});
+}
+
 TEST_F(BlobEmVulkanTest, RecordsADeviceTimestampForTheFit) {
   BlobFitterVulkan fitter(sharedContext());
   Rng rng(3);
@@ -533,6 +571,13 @@ TEST(BlobEmInputs, BadInputsThrowWithAClearMessage) {
   fitter.setVoxelCount(3);
   for (EmVoxel& voxel : fitter.voxels().first(3)) voxel = packVoxel(Eigen::Vector3d::Zero(), Eigen::Vector3d::Constant(0.5));
   EXPECT_NO_THROW(fitter.run(options));
+  options.hypotheses = 3;
+  expectErrorMentioning([&] { fitter.run(options); }, "fitting 3 hypotheses, but the pass was sized for 2");
+  options.hypotheses = 1;
+  EXPECT_NO_THROW(fitter.run(options));
+  expectErrorMentioning([&] { fitter.continueFrom(1); }, "hypothesis 1 was not fitted by the last run");
+  EXPECT_NO_THROW(fitter.continueFrom(0));
+  options = FitOptions{};
   for (const float weight : {0.0f, -1.0f, NAN, INFINITY}) {
     fitter.voxels()[1].position.w = weight;
     expectErrorMentioning([&] { fitter.run(options); }, "voxel 1 has weight");
