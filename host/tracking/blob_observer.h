@@ -69,7 +69,8 @@ struct ObserverOptions {
 // Which voxels a fit runs on. kFrame, the summary of fit_block³ blocks, for the fits of every
 // frame; kFull, every voxel, for what has to be right once: searches and appearance learning.
 // Measured with fit_block = 2 on lavapipe (bench track, studio's test phrase, 1000 particles,
-// frames 0:40 with frame 0's search): blob EM per frame 31 → 7 ms, the tracker 11 → 16 fps.
+// frames 0:40 with frame 0's search, before prune_after): blob EM per frame 31 → 7 ms, the
+// tracker 11 → 16 fps.
 // The cost: at the true poses of CMU 60_12 frames 0–59 the share of observed blobs within 3 cm
 // of the model's fell from 0.56 to 0.41 and D_KL(F‖G) rose from ~0.5 to ~0.8 (the studio's
 // phrase: 0.558 → 0.546), so the failure test flags more frames. After the
