@@ -2,6 +2,9 @@
 // same run, on the same synthetic frame (voxels drawn from a known body-sized mixture, hypotheses
 // the truth with growing noise on the means). Inputs are written once into each pass's own
 // buffers; the timed region is run(): recording + submit + fence wait on Vulkan, the fit on the CPU.
+// With --prune-after K it also times the tracker's schedule (tracking::ObserverOptions::prune_after):
+// every start K iterations, then the best one alone for the rest (two runs, the initial blobs
+// written again before each pair, as the tracker writes them every frame).
 #include <algorithm>
 #include <memory>
 #include <optional>
@@ -27,12 +30,33 @@ struct BenchBlobsOptions {
   uint32_t blobs = 24;
   uint32_t hypotheses = 4;
   uint32_t iterations = 5;
+  uint32_t prune_after = 1;  // 0: no pruned schedule
   double seconds = 1.0;  // minimum measuring time per backend
   bool json = false;
 };
 
 Measurement measure(blob_em::BlobFitter& fitter, const blob_em::FitOptions& options, double min_seconds) {
   return app::measure([&] { fitter.run(options); }, [&] { return fitter.timings(); }, min_seconds);
+}
+
+// The pruned schedule: `initial` written, every start for `prune_after` iterations, the best
+// (largest L) alone for the rest.
+Measurement measurePruned(blob_em::BlobFitter& fitter, const blob_em::FitOptions& options, uint32_t prune_after,
+                          const std::vector<blob_em::EmBlob>& initial, double min_seconds) {
+  const auto schedule = [&] {
+    std::copy(initial.begin(), initial.end(), fitter.initialBlobs().begin());
+    blob_em::FitOptions first = options, rest = options;
+    first.iterations = prune_after;
+    fitter.continueFrom(fitter.run(first).best);
+    rest.iterations = options.iterations - prune_after;
+    rest.hypotheses = 1;
+    fitter.run(rest);
+  };
+  return app::measure(schedule, [&] { return fitter.timings(); }, min_seconds);
+}
+
+nlohmann::json prunedJson(const Measurement& m) {
+  return {{"repeats", m.repeats}, {"median_ms", m.median_ms}, {"min_ms", m.min_ms}};
 }
 
 nlohmann::json toJson(const Measurement& m, const blob_em::BlobFitResult& result) {
@@ -76,12 +100,20 @@ void runBenchBlobs(const GlobalOptions& global, const BenchBlobsOptions& bench) 
                            {"hypotheses", bench.hypotheses},
                            {"iterations", bench.iterations},
                            {"machine", {{"hardware_threads", std::thread::hardware_concurrency()}}}};
+  const bool pruned = bench.prune_after > 0 && bench.prune_after < bench.iterations && bench.hypotheses > 1;
+  if (pruned) report["prune_after"] = bench.prune_after;
+  const std::vector<blob_em::EmBlob> initial(cpu->initialBlobs().begin(), cpu->initialBlobs().end());
   const Measurement cpu_result = measure(*cpu, options, bench.seconds);
   const blob_em::BlobFitResult cpu_fit = cpu->run(options);
   report["cpu"] = toJson(cpu_result, cpu_fit);
   report["cpu"]["threads"] = cpuThreadCount();
+  std::optional<Measurement> cpu_pruned;
+  if (pruned) {
+    cpu_pruned = measurePruned(*cpu, options, bench.prune_after, initial, bench.seconds);
+    report["cpu"]["pruned"] = prunedJson(*cpu_pruned);
+  }
 
-  std::optional<Measurement> vulkan_result;
+  std::optional<Measurement> vulkan_result, vulkan_pruned;
   std::optional<blob_em::BlobFitResult> vulkan_fit;
   try {
     const gpu::Backend backend = gpu::Backend::open(gpu::BackendKind::kVulkan, contextOptions(global));
@@ -95,6 +127,10 @@ void runBenchBlobs(const GlobalOptions& global, const BenchBlobsOptions& bench) 
     report["vulkan"]["driver"] = backend.context()->info().driver_info;
     report["vulkan"]["vs_cpu"] = differences(cpu_fit, *vulkan_fit);
     report["cpu_over_vulkan_ms"] = cpu_result.median_ms / vulkan_result->median_ms;
+    if (pruned) {
+      vulkan_pruned = measurePruned(*vulkan, options, bench.prune_after, initial, bench.seconds);
+      report["vulkan"]["pruned"] = prunedJson(*vulkan_pruned);
+    }
   } catch (const gpu::Unavailable& e) {
     report["vulkan"] = {{"unavailable", e.what()}};
   }
@@ -116,6 +152,11 @@ void runBenchBlobs(const GlobalOptions& global, const BenchBlobsOptions& bench) 
   } else {
     fmt::print("  vulkan  unavailable: {}\n", report["vulkan"]["unavailable"].get<std::string>());
   }
+  if (!pruned) return;
+  fmt::print("pruned (the tracker's schedule): every start {} iteration(s), then the best alone for {}\n", bench.prune_after,
+             bench.iterations - bench.prune_after);
+  fmt::print("  {:<7} {:>9.2f} ms per fit  ({} runs)\n", "cpu", cpu_pruned->median_ms, cpu_pruned->repeats);
+  if (vulkan_pruned) fmt::print("  {:<7} {:>9.2f} ms per fit  ({} runs)\n", "vulkan", vulkan_pruned->median_ms, vulkan_pruned->repeats);
 }
 
 }  // namespace
@@ -131,6 +172,11 @@ void addBenchBlobsCommand(CLI::App& bench, const GlobalOptions& options) {
       ->check(CLI::Range(1u, 1024u))
       ->capture_default_str();
   blobs->add_option("--iterations", opts->iterations, "EM iterations")->check(CLI::Range(0u, 1000u))->capture_default_str();
+  blobs->add_option("--prune-after", opts->prune_after,
+                    "Also time every start for this many iterations, then the best alone for the rest, as the tracker "
+                    "fits (0: not)")
+      ->check(CLI::Range(0u, 1000u))
+      ->capture_default_str();
   blobs->add_option("--seconds", opts->seconds, "Minimum measuring time per backend")
       ->check(CLI::Range(0.0, 600.0))
       ->capture_default_str();

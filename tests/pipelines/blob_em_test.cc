@@ -536,6 +536,10 @@ TEST(BlobEmBench, JsonHasBothBackendsAndTheyAgree) {
   EXPECT_NEAR(report["vulkan"]["best_log_likelihood_per_voxel"].get<double>(),
               report["cpu"]["best_log_likelihood_per_voxel"].get<double>(), 1e-4);
   EXPECT_LT(report["vulkan"]["vs_cpu"]["max_mean_difference_m"].get<double>(), 1e-5);
+  // The tracker's schedule (one iteration of both starts, then the best alone) on both backends.
+  EXPECT_EQ(report["prune_after"], 1);
+  EXPECT_GT(report["cpu"]["pruned"]["median_ms"].get<double>(), 0.0);
+  EXPECT_GT(report["vulkan"]["pruned"]["median_ms"].get<double>(), 0.0);
 }
 
 TEST(BlobEmInputs, BadInputsThrowWithAClearMessage) {
