@@ -22,6 +22,7 @@ add_executable(pirouette_tests
   motion/vlmm_test.cc
   pipelines/blob_em_test.cc
   pipelines/carve_test.cc
+  tracking/blob_observer_test.cc
   tracking/pose_refiner_test.cc
   tracking/propagation_test.cc
   tracking/voxel_summary_test.cc

@@ -6,31 +6,11 @@
 #include "core/error.h"
 #include "core/gaussian.h"
 #include "core/sampling.h"
+#include "support/body_voxels.h"
 #include "support/test_seed.h"
 
 namespace pirouette::tracking {
 namespace {
-
-// Voxels drawn from the generating process the refiner assumes: the appearance's blobs placed
-// at `pose` (blob j with probability π_j), plus a share of outliers uniform over a box.
-Voxels drawVoxels(const body::BodyModel& body, const vision::AppearanceModel& appearance, const Eigen::VectorXd& pose,
-                  int count, double outlier_share, Rng& rng) {
-  const std::vector<ColourBlob> blobs = appearance.place(body::forwardKinematics(body, pose));
-  std::vector<double> log_weights;
-  for (const ColourBlob& b : blobs) log_weights.push_back(std::log(b.weight));
-  Voxels voxels;
-  for (int i = 0; i < count; ++i) {
-    Eigen::Vector3d x;
-    if (rng.uniform() < outlier_share) {
-      x = pose.head<3>() + Eigen::Vector3d(rng.uniform(-0.6, 0.6), rng.uniform(-0.6, 0.6), rng.uniform(-0.9, 0.8));
-    } else {
-      x = sample(blobs[drawFromLogWeights(log_weights, rng)].shape, rng);
-    }
-    voxels.positions.push_back(x.cast<float>());
-    voxels.colours.push_back(Eigen::Vector3f(rng.uniform(), rng.uniform(), rng.uniform()));
-  }
-  return voxels;
-}
 
 TEST(PoseRefiner, ArticulatedEmFindsThePoseThatMadeTheVoxels) {
   PIROUETTE_FRESH_SEED(seed);
@@ -42,7 +22,7 @@ TEST(PoseRefiner, ArticulatedEmFindsThePoseThatMadeTheVoxels) {
   // Arms out, a knee bent: a pose whose heading the blobs tell (with the arms down the body is
   // nearly a cylinder, and the likelihood's best heading strays by 0.1 rad on 20 000 draws).
   truth[body::kRootDofs + 12] = 0.5;
-  const Voxels voxels = drawVoxels(body, appearance, truth, 20000, 0.05, rng);
+  const Voxels voxels = testing::drawBodyVoxels(body, appearance, truth, 20000, 0.05, rng);
   // The search's typical error: the pelvis 10 cm low, the heading 10° off, a knee bent.
   Eigen::VectorXd start = truth;
   start.head<4>() += Eigen::Vector4d(0.04, -0.04, -0.10, 0.17);
@@ -76,7 +56,7 @@ TEST(PoseRefiner, AtTheTruthItStaysPut) {
   const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
   Eigen::VectorXd truth = body.restPose();
   truth.head<3>() << 0, 0, 0.95;
-  const Voxels voxels = drawVoxels(body, appearance, truth, 20000, 0.05, rng);
+  const Voxels voxels = testing::drawBodyVoxels(body, appearance, truth, 20000, 0.05, rng);
   RefineOptions options;
   options.max_voxels = 20000;
   const PoseRefiner refiner(body, appearance, voxels, options);

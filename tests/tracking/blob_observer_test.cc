@@ -1,0 +1,60 @@
+// The blob observer's per-frame fit: every start for prune_after iterations, then the chosen
+// one alone, must end where fitting every start to the end would, with the same choice.
+#include "tracking/blob_observer.h"
+
+#include <cmath>
+
+#include <gtest/gtest.h>
+
+#include "body/body_model.h"
+#include "pipelines/blob_em/blob_em_cpu.h"
+#include "support/body_voxels.h"
+#include "support/test_seed.h"
+
+namespace pirouette::tracking {
+namespace {
+
+TEST(BlobObserver, APrunedFitEndsWhereTheWholeFitOfTheChosenStartEnds) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
+  Eigen::VectorXd truth = body.restPose();
+  truth.head<4>() << rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), 0.95, rng.uniform(-M_PI, M_PI);
+  const Voxels voxels = testing::drawBodyVoxels(body, appearance, truth, 6000, 0.05, rng);
+  // The start nearest the truth second, so the chosen start is not the first.
+  Eigen::VectorXd turned = truth, near = truth, bent = truth;
+  turned[3] += 0.5;
+  near.head<3>() += Eigen::Vector3d(0.01, -0.01, 0.01);
+  bent[body::kRootDofs + 12] += 0.6;
+  bent.head<3>() += Eigen::Vector3d(0.05, 0.0, -0.05);
+  const std::vector<Eigen::VectorXd> starts = {turned, near, bent};
+
+  ObserverOptions whole_options, pruned_options;
+  whole_options.prune_after = 0;
+  pruned_options.prune_after = 1;
+  blob_em::BlobFitterCpu whole_fitter, pruned_fitter;
+  BlobObserver whole(body, appearance, whole_fitter, whole_options), pruned(body, appearance, pruned_fitter, pruned_options);
+  ASSERT_EQ(whole.load(voxels), Presence::kBody);
+  ASSERT_EQ(pruned.load(voxels), Presence::kBody);
+  const BlobFit expected = whole.fit(starts), actual = pruned.fit(starts);
+  EXPECT_EQ(expected.hypothesis, 1);
+  EXPECT_EQ(actual.hypothesis, expected.hypothesis);
+  // The seam between the two runs rounds the blobs to float once more: differences stay at
+  // float rounding.
+  EXPECT_NEAR(actual.log_likelihood, expected.log_likelihood, 1e-5 * std::abs(expected.log_likelihood));
+  EXPECT_NEAR(actual.gain, expected.gain, 1e-5);
+  EXPECT_NEAR(actual.divergence, expected.divergence, 1e-4);
+  ASSERT_EQ(actual.blobs.size(), expected.blobs.size());
+  for (std::size_t j = 0; j < expected.blobs.size(); ++j) {
+    EXPECT_LT((actual.blobs[j].shape.mean - expected.blobs[j].shape.mean).norm(), 1e-5) << "blob " << j;
+    EXPECT_NEAR(actual.blobs[j].weight, expected.blobs[j].weight, 1e-6) << "blob " << j;
+  }
+  // Searches fit every start to the end whatever prune_after says.
+  const BlobFit searched = pruned.fit(starts, nullptr, Detail::kFull);
+  EXPECT_EQ(searched.hypothesis, expected.hypothesis);
+  EXPECT_EQ(searched.log_likelihood, expected.log_likelihood);
+}
+
+}  // namespace
+}  // namespace pirouette::tracking
