@@ -1,5 +1,6 @@
 #include "tracking/blob_observer.h"
 
+#include <numeric>
 #include <algorithm>
 #include <cmath>
 
@@ -145,6 +146,15 @@ std::vector<double> scoresOf(const blob_em::BlobFitResult& results, const std::v
   return score;
 }
 
+// Whether EM can go on from a fit: blob_em::packBlob takes its every blob (float M-steps can
+// leave a starved blob's covariance singular).
+bool canGoOn(const blob_em::HypothesisFit& fit) {
+  return std::all_of(fit.blobs.begin(), fit.blobs.end(), [](const ColourBlob& g) {
+    return g.weight > 0 && std::isfinite(g.weight) && isSymmetricPositiveDefinite(g.shape.cov) &&
+           isSymmetricPositiveDefinite(g.colour_cov);
+  });
+}
+
 std::uint32_t bestOf(const std::vector<double>& score) {
   return static_cast<std::uint32_t>(std::max_element(score.begin(), score.end()) - score.begin());
 }
@@ -169,34 +179,56 @@ BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector
       fitter_.initialBlob(h, b) = blob_em::packBlob(blob);
     }
   }
+  // Every start for prune_after iterations, then only the best `keep` for the rest.
   const std::uint32_t iterations = fit_options_.iterations;
-  bool prune = detail == Detail::kFrame && hypotheses > 1 && options_.prune_after > 0 &&
-               static_cast<std::uint32_t>(options_.prune_after) < iterations;
+  const auto keep = static_cast<std::uint32_t>(detail == Detail::kFrame ? 1 : std::max(options_.search_keep, 1));
+  bool prune = hypotheses > keep && options_.prune_after > 0 && static_cast<std::uint32_t>(options_.prune_after) < iterations;
   if (prune) fit_options_.iterations = static_cast<std::uint32_t>(options_.prune_after);
   const blob_em::BlobFitResult* results = &fitter_.run(fit_options_);
   std::vector<double> divergence = divergences(*results, starts);
   std::vector<double> score = scoresOf(*results, divergence);
-  std::uint32_t best = bestOf(score);
-  if (prune && !std::isfinite(score[best])) {  // no start usable yet: all of them go the whole way
+  // The order the kept starts are taken in: by score, and those that do not explain the voxels
+  // well enough yet by how well they explain them (after five iterations they may).
+  std::vector<std::uint32_t> order(hypotheses);
+  std::iota(order.begin(), order.end(), 0u);
+  std::stable_sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) {
+    if (score[a] != score[b]) return score[a] > score[b];
+    return results->hypotheses[a].log_likelihood_per_voxel > results->hypotheses[b].log_likelihood_per_voxel;
+  });
+  if (prune && !(std::isfinite(score[order[0]]) && canGoOn(results->hypotheses[order[0]]))) {
+    // The best start is not usable yet: all of them go the whole way.
     prune = false;
     fit_options_.iterations = iterations;
     results = &fitter_.run(fit_options_);
     divergence = divergences(*results, starts);
     score = scoresOf(*results, divergence);
-    best = bestOf(score);
   }
-  if (scores) *scores = score;
+  std::uint32_t best = bestOf(score);
   const blob_em::HypothesisFit* chosen = &results->hypotheses[best];
   if (prune) {
-    // Only the chosen start goes on: the choice after prune_after iterations was the choice
-    // after all of them on every frame measured (see ObserverOptions::prune_after).
-    fitter_.continueFrom(best);
+    // The kept starts go on from where they are (slot i: start kept[i]); the others score −∞
+    // (see ObserverOptions::prune_after for why so few can be kept).
+    std::vector<std::uint32_t> kept;
+    for (std::size_t r = 0; r < order.size() && kept.size() < keep; ++r)
+      if (canGoOn(results->hypotheses[order[r]])) kept.push_back(order[r]);
+    fitter_.continueFrom(kept);
     fit_options_.iterations = iterations - fit_options_.iterations;
-    fit_options_.hypotheses = 1;
+    fit_options_.hypotheses = static_cast<std::uint32_t>(kept.size());
     results = &fitter_.run(fit_options_);
-    chosen = &results->hypotheses[0];
-    divergence[best] = divergences(*results, {starts[best]})[0];
+    std::vector<std::vector<Blob>> kept_starts;
+    for (const std::uint32_t h : kept) kept_starts.push_back(starts[h]);
+    const std::vector<double> kept_divergence = divergences(*results, kept_starts);
+    const std::vector<double> kept_score = scoresOf(*results, kept_divergence);
+    std::fill(score.begin(), score.end(), -INFINITY);
+    for (std::size_t i = 0; i < kept.size(); ++i) {
+      score[kept[i]] = kept_score[i];
+      divergence[kept[i]] = kept_divergence[i];
+    }
+    const std::uint32_t slot = bestOf(kept_score);
+    best = kept[slot];
+    chosen = &results->hypotheses[slot];
   }
+  if (scores) *scores = score;
   fit_options_.iterations = iterations;
   fit_options_.hypotheses = 0;
   const double log_likelihood = chosen->log_likelihood_per_voxel;

@@ -42,12 +42,18 @@ struct ObserverOptions {
   // arms' squared colour–position correlation is 0.61–0.63 after one iteration, 0.09–0.26
   // after five. At an estimated pose EM must be free to move the blobs onto the body.
   int learn_iterations = 1;
-  // A frame's fit runs every start for this many EM iterations, then only the one chosen (see
-  // BlobObserver::fit) for the rest; 0: every start runs every iteration. Searches and
-  // appearance learning always run every start to the end. Measured with 1 (VLMM, seed 1,
-  // 150 frames; the studio's test phrase and CMU 60_12, 94_13, 135_04): the start chosen after
-  // one iteration was the start chosen after five on all 968 frames (always the last estimate).
+  // Fits run every start for this many EM iterations, then only the best (by BlobObserver::fit's
+  // choice, then by likelihood) for the rest: one in a frame's fit, search_keep in a search;
+  // 0: every start runs every iteration. Measured with 1 (VLMM, 150
+  // frames): in a frame's fit the start chosen after one iteration was the one chosen after five
+  // on all 968 frames of seed 1 on the studio's test phrase and CMU 60_12, 94_13, 135_04 (always
+  // the last estimate); in the searches of CMU 94_13 (360 starts) the eight best after five
+  // iterations were among the best 48 after one. Seeds 1–3, average max-joint mm and fps, every
+  // start to the end → pruned: 60_12 194 → 198, 10 → 12 fps; 94_13 457 → 441, 3.6 → 5.0 fps;
+  // 135_04 286 → 229, 6.7 → 7.4 fps (fps of idle runs on different days). Keeping 128 in
+  // searches was no better (135_04 237, 94_13 459 mm).
   int prune_after = 1;
+  int search_keep = 64;
   double outlier_weight = 0.05;  // the visual hull's ghost volume, for blob EM
   double lost_gain = 0.25;       // nats per voxel over one Gaussian; below: lost
   // D_KL(F_h‖G_h) of the chosen start above which every start was wrong: EM had to pull the

@@ -175,12 +175,15 @@ void BlobFitter::pickBest() {
   }
 }
 
-void BlobFitter::continueFrom(uint32_t hypothesis) {
-  if (hypothesis >= result_.hypotheses.size())
-    throw Error(fmt::format("blob_em: hypothesis {} was not fitted by the last run", hypothesis));
-  // Packed first, stored after: a blob that cannot be packed leaves the initial blobs as they were.
+void BlobFitter::continueFrom(std::span<const uint32_t> hypotheses) {
+  if (hypotheses.size() > hypotheses_) throw Error(fmt::format("blob_em: {} hypotheses to continue, sized for {}", hypotheses.size(), hypotheses_));
+  // Packed first (from the host's copy of the results), stored after: a blob that cannot be
+  // packed leaves the initial blobs as they were.
   std::vector<EmBlob> packed;
-  for (const ColourBlob& blob : result_.hypotheses[hypothesis].blobs) packed.push_back(packBlob(blob));
+  for (const uint32_t h : hypotheses) {
+    if (h >= result_.hypotheses.size()) throw Error(fmt::format("blob_em: hypothesis {} was not fitted by the last run", h));
+    for (const ColourBlob& blob : result_.hypotheses[h].blobs) packed.push_back(packBlob(blob));
+  }
   std::copy(packed.begin(), packed.end(), initialBlobs().begin());
 }
 

@@ -97,12 +97,13 @@ class BlobFitter {
   // finite number > 0, or a hypothesis whose weights do not sum to 1 − π₀. The result stays
   // valid until the next resize() or run().
   const BlobFitResult& run(const FitOptions& options);
-  // Makes the blobs the last run() fitted for `hypothesis` the initial blobs of hypothesis 0, so
-  // that a run with options.hypotheses = 1 goes on with its EM (k iterations, then this and m
-  // more, fit as k + m iterations would, up to rounding the blobs to float once more). Throws
-  // Error for a hypothesis the last run did not fit, or fitted blobs that cannot start EM (a
-  // starved blob's singular covariance).
-  void continueFrom(uint32_t hypothesis);
+  // Makes the blobs the last run() fitted for hypotheses[i] the initial blobs of hypothesis i,
+  // so that a run with options.hypotheses = hypotheses.size() goes on with their EM (k
+  // iterations, then this and m more, fit as k + m iterations would, up to rounding the blobs
+  // to float once more). Throws Error for a hypothesis the last run did not fit, or fitted
+  // blobs that cannot start EM (a starved blob's singular covariance).
+  void continueFrom(std::span<const uint32_t> hypotheses);
+  void continueFrom(uint32_t hypothesis) { continueFrom(std::span<const uint32_t>(&hypothesis, 1)); }
 
   virtual std::string name() const = 0;
   // Per-stage times of the last run(): device timestamps on Vulkan, wall clock on the CPU.

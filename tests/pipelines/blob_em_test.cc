@@ -466,12 +466,12 @@ INSTANTIATE_TEST_SUITE_P(BlobEmSizes, BlobEmParity,
                                   std::to_string(c.blobs) + (c.ghosts ? "_ghosts" : "") + (c.weighted ? "_weighted" : "");
                          });
 
-// A fit of every start for one iteration, then of one of them alone from where it was left
-// (what the tracker does each frame), ends where that start's whole fit ends: on both backends,
-// up to rounding the blobs to float at the seam, and the two backends agree on it.
+// A fit of every start for one iteration, then of some of them from where they were left (what
+// the tracker does each frame and in searches), ends where those starts' whole fits end: on both
+// backends, up to rounding the blobs to float at the seam, and the two backends agree on it.
 class BlobEmContinuation : public testing::VulkanTest {};
 
-TEST_F(BlobEmContinuation, OneIterationOfAllThenOneStartAloneIsThatStartsWholeFit) {
+TEST_F(BlobEmContinuation, OneIterationOfAllThenSomeStartsAreTheirWholeFits) {
   PIROUETTE_FRESH_SEED(seed);
   Rng rng(seed);
   constexpr uint32_t kHypotheses = 4, kChosen = 2;
@@ -490,14 +490,16 @@ TEST_F(BlobEmContinuation, OneIterationOfAllThenOneStartAloneIsThatStartsWholeFi
     std::copy(initial.begin(), initial.end(), fitter->initialBlobs().begin());
     options.iterations = 1;
     EXPECT_EQ(fitter->run(options).hypotheses.size(), kHypotheses);
-    fitter->continueFrom(kChosen);
+    // Two go on, in another order than they were fitted.
+    const std::vector<uint32_t> chosen = {kChosen, 0};
+    fitter->continueFrom(chosen);
     options.iterations = 4;
-    options.hypotheses = 1;
+    options.hypotheses = 2;
     const BlobFitResult& rest = fitter->run(options);
-    ASSERT_EQ(rest.hypotheses.size(), 1u);
-    EXPECT_EQ(rest.best, 0u);
+    ASSERT_EQ(rest.hypotheses.size(), 2u);
     BlobFitResult expected;
-    expected.hypotheses = {whole.hypotheses[kChosen]};
+    expected.hypotheses = {whole.hypotheses[kChosen], whole.hypotheses[0]};
+    expected.best = expected.hypotheses[1].log_likelihood > expected.hypotheses[0].log_likelihood ? 1 : 0;
     expectSameFit(expected, rest, ParityTolerance{});
     continued.push_back(rest);
   }

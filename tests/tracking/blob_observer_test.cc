@@ -1,5 +1,6 @@
-// The blob observer's per-frame fit: every start for prune_after iterations, then the chosen
-// one alone, must end where fitting every start to the end would, with the same choice.
+// The blob observer's pruned fits: every start for prune_after iterations, then the chosen one
+// alone (a frame's fit) or the best search_keep (a search), must end where fitting every start
+// to the end would, with the same choice.
 #include "tracking/blob_observer.h"
 
 #include <cmath>
@@ -33,27 +34,45 @@ TEST(BlobObserver, APrunedFitEndsWhereTheWholeFitOfTheChosenStartEnds) {
   ObserverOptions whole_options, pruned_options;
   whole_options.prune_after = 0;
   pruned_options.prune_after = 1;
+  pruned_options.search_keep = 2;
   blob_em::BlobFitterCpu whole_fitter, pruned_fitter;
   BlobObserver whole(body, appearance, whole_fitter, whole_options), pruned(body, appearance, pruned_fitter, pruned_options);
   ASSERT_EQ(whole.load(voxels), Presence::kBody);
   ASSERT_EQ(pruned.load(voxels), Presence::kBody);
-  const BlobFit expected = whole.fit(starts), actual = pruned.fit(starts);
+  const auto expectSameFit = [](const BlobFit& expected, const BlobFit& actual) {
+    EXPECT_EQ(actual.hypothesis, expected.hypothesis);
+    // The seam between the runs rounds the blobs to float once more: differences stay at
+    // float rounding.
+    EXPECT_NEAR(actual.log_likelihood, expected.log_likelihood, 1e-5 * std::abs(expected.log_likelihood));
+    EXPECT_NEAR(actual.gain, expected.gain, 1e-5);
+    EXPECT_NEAR(actual.divergence, expected.divergence, 1e-4);
+    ASSERT_EQ(actual.blobs.size(), expected.blobs.size());
+    for (std::size_t j = 0; j < expected.blobs.size(); ++j) {
+      EXPECT_LT((actual.blobs[j].shape.mean - expected.blobs[j].shape.mean).norm(), 1e-5) << "blob " << j;
+      EXPECT_NEAR(actual.blobs[j].weight, expected.blobs[j].weight, 1e-6) << "blob " << j;
+    }
+  };
+  const BlobFit expected = whole.fit(starts);
   EXPECT_EQ(expected.hypothesis, 1);
-  EXPECT_EQ(actual.hypothesis, expected.hypothesis);
-  // The seam between the two runs rounds the blobs to float once more: differences stay at
-  // float rounding.
-  EXPECT_NEAR(actual.log_likelihood, expected.log_likelihood, 1e-5 * std::abs(expected.log_likelihood));
-  EXPECT_NEAR(actual.gain, expected.gain, 1e-5);
-  EXPECT_NEAR(actual.divergence, expected.divergence, 1e-4);
-  ASSERT_EQ(actual.blobs.size(), expected.blobs.size());
-  for (std::size_t j = 0; j < expected.blobs.size(); ++j) {
-    EXPECT_LT((actual.blobs[j].shape.mean - expected.blobs[j].shape.mean).norm(), 1e-5) << "blob " << j;
-    EXPECT_NEAR(actual.blobs[j].weight, expected.blobs[j].weight, 1e-6) << "blob " << j;
+  {
+    SCOPED_TRACE("a frame's fit");
+    expectSameFit(expected, pruned.fit(starts));
   }
-  // Searches fit every start to the end whatever prune_after says.
-  const BlobFit searched = pruned.fit(starts, nullptr, Detail::kFull);
-  EXPECT_EQ(searched.hypothesis, expected.hypothesis);
-  EXPECT_EQ(searched.log_likelihood, expected.log_likelihood);
+  // A search keeps the best two: their scores as the whole fit's, the third's −∞.
+  SCOPED_TRACE("a search");
+  std::vector<double> expected_scores, actual_scores;
+  const BlobFit searched = whole.fit(starts, &expected_scores, Detail::kFull);
+  expectSameFit(searched, pruned.fit(starts, &actual_scores, Detail::kFull));
+  ASSERT_EQ(actual_scores.size(), 3u);
+  int dropped = 0;
+  for (std::size_t h = 0; h < 3; ++h) {
+    if (std::isinf(actual_scores[h]) && actual_scores[h] < 0) {
+      ++dropped;
+      continue;
+    }
+    EXPECT_NEAR(actual_scores[h], expected_scores[h], 1e-4) << "start " << h;
+  }
+  EXPECT_EQ(dropped, 1);
 }
 
 }  // namespace
