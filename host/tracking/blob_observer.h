@@ -108,7 +108,8 @@ class BlobObserver {
   // Takes a frame's voxels (their summary) for the fits that follow.
   Presence load(const Voxels& voxels);
   // Blob EM from the given poses, the fit chosen as above; `scores` gets every hypothesis'
-  // −D_KL(F_h‖G_h), −∞ for those that explain the voxels too poorly.
+  // −D_KL(F_h‖G_h), −∞ for those that explain the voxels too poorly or were left after
+  // prune_after iterations (ObserverOptions).
   BlobFit fit(const std::vector<Eigen::VectorXd>& poses, std::vector<double>* scores = nullptr, Detail detail = Detail::kFrame);
   // The failure test: the mixture explains the hull no better than one blob, or every start
   // was wrong.
