@@ -1,8 +1,8 @@
 #include "tracking/blob_observer.h"
 
-#include <numeric>
 #include <algorithm>
 #include <cmath>
+#include <numeric>
 
 #include <Eigen/LU>
 #include <fmt/format.h>

@@ -74,7 +74,9 @@ class BlobFitter {
   virtual ~BlobFitter() = default;
 
   // (Re)allocates for up to `max_voxels` voxels and `hypotheses` × `blobs` blobs (1 ≤ blobs ≤
-  // BLOB_EM_MAX_BLOBS). The only place the pass allocates; the voxel count becomes 0.
+  // BLOB_EM_MAX_BLOBS). The only place the pass allocates device memory (a run() of more
+  // hypotheses than the run before it re-creates the host result's entries); the voxel count
+  // becomes 0.
   void resize(uint32_t max_voxels, uint32_t hypotheses, uint32_t blobs);
   uint32_t maxVoxels() const { return max_voxels_; }
   uint32_t hypothesisCount() const { return hypotheses_; }
