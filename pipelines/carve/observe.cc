@@ -192,17 +192,20 @@ void HullCarver::followInto(const CarveResult& hull) {
 cv::Mat hullSilhouette(const CarveGrid& grid, std::span<const Voxel> voxels, const vision::Camera& camera) {
   cv::Mat mask = cv::Mat::zeros(camera.height, camera.width, CV_8UC1);
   const double half = 0.5 * grid.voxel;
+  std::vector<cv::Point2f> corners, outline;
   for (const Voxel& voxel : voxels) {
     const Eigen::Vector3d centre = grid.centre(voxel.cell);
-    std::vector<cv::Point> corners;
+    corners.clear();
     for (int corner = 0; corner < 8; ++corner) {
       const Eigen::Vector3d p = centre + half * Eigen::Vector3d((corner & 1) ? 1 : -1, (corner & 2) ? 1 : -1, (corner & 4) ? 1 : -1);
-      if (const auto pixel = camera.project(p)) corners.emplace_back(int(std::lround(pixel->x())), int(std::lround(pixel->y())));
+      if (const auto pixel = camera.project(p)) corners.emplace_back(float(pixel->x()), float(pixel->y()));
     }
     if (corners.size() < 8) continue;
-    std::vector<cv::Point> hull;
-    cv::convexHull(corners, hull);
-    cv::fillConvexPoly(mask, hull, cv::Scalar(255));
+    cv::convexHull(corners, outline);
+    const cv::Rect box = cv::boundingRect(outline) & cv::Rect(0, 0, camera.width, camera.height);
+    for (int y = box.y; y < box.y + box.height; ++y)
+      for (int x = box.x; x < box.x + box.width; ++x)
+        if (cv::pointPolygonTest(outline, cv::Point2f(float(x), float(y)), false) >= 0) mask.at<std::uint8_t>(y, x) = 255;
   }
   return mask;
 }

@@ -91,7 +91,8 @@ class HullCarver {
 // below the background model's own darkest-shadow brightness ratio.
 bool isDark(const cv::Mat& image, const vision::BackgroundModel& background);
 
-// The hull's silhouette in a camera: every voxel's projected cube filled (255).
+// The hull's silhouette in a camera (255): the pixels whose centre lies inside some voxel's
+// projected cube, i.e. whose ray meets the hull (pixel (x, y) has its centre at (x, y)).
 cv::Mat hullSilhouette(const CarveGrid& grid, std::span<const Voxel> voxels, const vision::Camera& camera);
 
 }  // namespace pirouette::carve

@@ -400,8 +400,50 @@ TEST_F(CarveFollow, TheBoxThatFollowsTheSubjectHoldsTheBodyAndTheRoomsVoxels) {
   EXPECT_EQ(box.lastGrid().coarse, Eigen::Vector3i(15, 15, observation.grid.coarse.z()));  // 2.4 m of 16 cm cells
 }
 
+// Whether a ray meets an axis-aligned box (slab test).
+bool rayMeetsBox(const Eigen::Vector3d& from, const Eigen::Vector3d& direction, const Eigen::Vector3d& low,
+                 const Eigen::Vector3d& high) {
+  double near = 0.0, far = std::numeric_limits<double>::infinity();
+  for (int axis = 0; axis < 3; ++axis) {
+    const double t0 = (low[axis] - from[axis]) / direction[axis], t1 = (high[axis] - from[axis]) / direction[axis];
+    near = std::max(near, std::min(t0, t1)), far = std::min(far, std::max(t0, t1));
+  }
+  return near <= far;
+}
+
+// The hull's silhouette is the set of pixels whose ray meets a voxel, checked ray by ray on a
+// few random voxels big enough to cover many pixels each (a pinhole camera: the projected cube
+// is then exactly its corners' convex hull). A pixel centre on an outline may go either way (0.5 %
+// allowed); filling every pixel an outline touches (the former cv::fillConvexPoly halo, ~200
+// mismatches) fails this.
+TEST(Carve, TheHullSilhouetteIsThePixelsWhoseRaysMeetTheHull) {
+  PIROUETTE_FRESH_SEED(seed);
+  std::mt19937_64 rng(seed);
+  const vision::Camera camera = vision::lookAtCamera("c", {3.0, -2.0, 1.6}, {0, 0, 1}, 320, 240, 0.9);
+  CarveGrid grid = CarveGrid::fit(kVolume, 0.08);
+  std::uniform_int_distribution<std::uint32_t> cell_x(0, 24), cell_z(0, 24);
+  std::vector<Voxel> voxels;
+  for (int v = 0; v < 12; ++v) voxels.push_back({cell_x(rng) | (cell_x(rng) << CARVE_AXIS_BITS) | (cell_z(rng) << (2 * CARVE_AXIS_BITS)), 0, 0, 0});
+  const cv::Mat silhouette = hullSilhouette(grid, voxels, camera);
+  int covered = 0, mismatched = 0;
+  for (int y = 0; y < camera.height; ++y)
+    for (int x = 0; x < camera.width; ++x) {
+      bool meets = false;
+      for (const Voxel& voxel : voxels) {
+        const Eigen::Vector3d centre = grid.centre(voxel.cell), half = Eigen::Vector3d::Constant(0.5 * grid.voxel);
+        meets = meets || rayMeetsBox(camera.centre(), camera.pixelRay({x, y}), centre - half, centre + half);
+      }
+      covered += meets;
+      mismatched += meets != (silhouette.at<std::uint8_t>(y, x) != 0);
+    }
+  EXPECT_GT(covered, 500) << "the voxels are in view";
+  EXPECT_LE(mismatched, covered / 200) << covered << " pixels' rays meet the voxels";
+}
+
 // PARSEC bodytrack with its own FG masks: the hull projected back into the cameras overlaps the
-// masks. At 2 cm the mean IoU is 0.786 (0.764–0.814 per camera); at 1 cm 0.811.
+// masks. At 2 cm the mean IoU is 0.798–0.800 (0.77–0.83 per camera); at 1 cm 0.824. What keeps it
+// there is in the masks: specks of foreground no hull explains, and limbs one mask has that
+// another lacks (recall 0.86–0.92 per camera at both sizes).
 TEST(CarveRealData, ParsecHullMatchesItsMasks) {
   const auto folder = testing::sharedDataDir() / "multiview" / "parsec-bodytrack" / "sequenceB_4";
   PIROUETTE_REQUIRE_SHARED_DATA(folder);
@@ -424,8 +466,8 @@ TEST(CarveRealData, ParsecHullMatchesItsMasks) {
       }
       const double mean = sum / sequence.cameras().size();
       std::printf("PARSEC frame %d, %.0f cm voxels: mean mask IoU %.3f\n", frame, voxel * 100, mean);
-      // The 0.8 holds at 1 cm; at 2 cm the hull's own voxel size costs ~0.015.
-      EXPECT_GE(mean, voxel < 0.015 ? 0.8 : 0.775) << "voxel " << voxel << " frame " << frame;
+      // The 0.8 holds at 1 cm; at 2 cm the hull's own voxel size costs ~0.025.
+      EXPECT_GE(mean, voxel < 0.015 ? 0.8 : 0.79) << "voxel " << voxel << " frame " << frame;
     }
   }
 }
