@@ -32,14 +32,6 @@ bool projectCamera(CarveCamera c, float xc, float yc, float zc, out vec2 pixel) 
   return true;
 }
 
-bool project(CarveCamera c, vec3 p, out vec2 pixel) {
-  // Written out rather than dot(), in the CPU reference's order, so both round alike.
-  const float xc = c.row0.x * p.x + c.row0.y * p.y + c.row0.z * p.z + c.row0.w;
-  const float yc = c.row1.x * p.x + c.row1.y * p.y + c.row1.z * p.z + c.row1.w;
-  const float zc = c.row2.x * p.x + c.row2.y * p.y + c.row2.z * p.z + c.row2.w;
-  return projectCamera(c, xc, yc, zc, pixel);
-}
-
 bool foreground(uint index) {
   const uint pixel = pixels[index];
   if (params.use_silhouettes != 0u) return (pixel >> 24) > 127u;
@@ -169,26 +161,43 @@ void storeCell(uint slot, uint cell) {
   if (slot < params.max_cells) cells[(params.level % 2u) * params.max_cells + slot] = cell;
 }
 
-// A finest voxel's colour word (voxels' layout): the mean colour of the pixels its centre
-// projects to; 0 when it projects into no camera's image (then it is dropped).
-uint voxelColour(uint cell) {
-  const vec3 centre = params.origin_voxel.xyz + (vec3(decode(cell) + latticeOffset(params.coarse_dims.w)) + 0.5) * params.origin_voxel.w;
-  uvec3 sum = uvec3(0u);
-  uint seen = 0u;
+// The colour words (voxels' layout) of 8 finest voxels (bit c of `alive`: voxel first + (c & 1,
+// c >> 1 & 1, c >> 2)): the mean colour of the pixels their centres project to; 0 for those not
+// alive or projecting into no camera's image (then they are dropped). Camera by camera, as
+// testChildren does, so each camera is read once and the centres' 2 coordinates per axis share
+// their products with the rotation (project()'s arithmetic, the same products and sums).
+void colourChildren(uvec3 first, uint alive, out uint colours[8]) {
+  const uint finest = params.coarse_dims.w;
+  uvec3 sums[8];
+  uint seen[8];
+  [[unroll]] for (uint child = 0u; child < 8u; ++child) sums[child] = uvec3(0u), seen[child] = 0u;
   for (uint camera_index = 0u; camera_index < params.camera_count; ++camera_index) {
     const CarveCamera camera = cameras[camera_index];
     const int width = int(camera.image.y), height = int(camera.image.z);
-    vec2 pixel;
-    if (!project(camera, centre, pixel)) continue;
-    const int x = int(floor(pixel.x + 0.5)), y = int(floor(pixel.y + 0.5));
-    if (x < 0 || x >= width || y < 0 || y >= height) continue;
-    const uint value = pixels[camera.image.x + uint(y * width + x)];
-    sum += uvec3((value >> 16) & 255u, (value >> 8) & 255u, value & 255u);  // BGR → RGB
-    ++seen;
+    vec3 along_x[2], along_y[2], along_z[2];
+    [[unroll]] for (uint i = 0u; i < 2u; ++i) {
+      const vec3 q = params.origin_voxel.xyz + (vec3(first + uvec3(i) + latticeOffset(finest)) + 0.5) * params.origin_voxel.w;
+      along_x[i] = vec3(camera.row0.x, camera.row1.x, camera.row2.x) * q.x;
+      along_y[i] = vec3(camera.row0.y, camera.row1.y, camera.row2.y) * q.y;
+      along_z[i] = vec3(camera.row0.z, camera.row1.z, camera.row2.z) * q.z;
+    }
+    const vec3 t = vec3(camera.row0.w, camera.row1.w, camera.row2.w);
+    [[unroll]] for (uint child = 0u; child < 8u; ++child) {
+      if ((alive & (1u << child)) == 0u) continue;
+      const vec3 c = along_x[child & 1u] + along_y[(child >> 1) & 1u] + along_z[child >> 2] + t;
+      vec2 pixel;
+      if (!projectCamera(camera, c.x, c.y, c.z, pixel)) continue;
+      const int x = int(floor(pixel.x + 0.5)), y = int(floor(pixel.y + 0.5));
+      if (x < 0 || x >= width || y < 0 || y >= height) continue;
+      const uint value = pixels[camera.image.x + uint(y * width + x)];
+      sums[child] += uvec3((value >> 16) & 255u, (value >> 8) & 255u, value & 255u);  // BGR → RGB
+      ++seen[child];
+    }
   }
-  if (seen == 0u) return 0u;
-  const uvec3 mean = sum / seen;
-  return mean.x | (mean.y << 8) | (mean.z << 16) | (seen << 24);
+  [[unroll]] for (uint child = 0u; child < 8u; ++child) {
+    const uvec3 mean = sums[child] / max(seen[child], 1u);
+    colours[child] = seen[child] == 0u ? 0u : mean.x | (mean.y << 8) | (mean.z << 16) | (seen[child] << 24);
+  }
 }
 
 uint reserveVoxels(uint n) {
@@ -254,11 +263,10 @@ void main() {
     return;
   }
   uint colours[8];
+  colourChildren(first, alive, colours);
   uint kept = 0u;
-  for (uint child = 0u; child < 8u; ++child) {
-    colours[child] = (alive & (1u << child)) != 0u ? voxelColour(encode(first + uvec3(child & 1u, (child >> 1) & 1u, child >> 2))) : 0u;
+  for (uint child = 0u; child < 8u; ++child)
     if (colours[child] != 0u) kept |= 1u << child;
-  }
   if (kept == 0u) return;
   uint slot = reserveVoxels(bitCount(kept));
   for (uint child = 0u; child < 8u; ++child)
