@@ -70,17 +70,15 @@ ivec4 pixelRect(CarveCamera camera, vec2 lo, vec2 hi) {
 }
 
 // The foreground pixels of an image rectangle (x0, x1, y0, y1, inclusive) from the camera's
-// column counts: two reads per column. Pixels outside the window count as background.
+// summed-area table: four reads. Pixels outside the window count as background.
 uint foregroundCount(CarveCamera camera, ivec4 rect) {
   const ivec4 window = ivec4(camera.window);
   const int x0 = max(rect.x, window.x) - window.x, x1 = min(rect.y, window.x + window.z - 1) - window.x;
   const int y0 = max(rect.z, window.y) - window.y, y1 = min(rect.w, window.y + window.w - 1) - window.y;
   if (x0 > x1 || y0 > y1) return 0u;
-  const uint stride = camera.window.z;
+  const uint stride = camera.window.z + 1u;
   const uint top = camera.image.w + uint(y0) * stride, bottom = camera.image.w + uint(y1 + 1) * stride;
-  uint sum = 0u;
-  for (uint x = uint(x0); x <= uint(x1); ++x) sum += counts[bottom + x] - counts[top + x];
-  return sum;
+  return counts[bottom + uint(x1 + 1)] - counts[bottom + uint(x0)] - counts[top + uint(x1 + 1)] + counts[top + uint(x0)];
 }
 
 uint rectArea(ivec4 rect) { return uint((rect.y - rect.x + 1) * (rect.w - rect.z + 1)); }
@@ -211,28 +209,49 @@ void storeVoxel(uint slot, uint cell, uint colour) {
 }
 
 // One window column of one camera (gl_WorkGroupID.y): its pixels classified top to bottom,
-// table entry (column, row + 1) the count of foreground pixels in rows 0..row, entry (column, 0)
-// zero.
+// table entry (row + 1, column + 1) the count of foreground pixels in rows 0..row of the column,
+// entry (0, column + 1) zero.
 void classifyColumn() {
   const CarveCamera camera = cameras[gl_WorkGroupID.y];
   const uint column = gl_GlobalInvocationID.x;
   if (column >= camera.window.z) return;
-  const uint stride = camera.window.z;
+  const uint stride = camera.window.z + 1u;
   uint pixel = camera.image.x + camera.window.y * camera.image.y + camera.window.x + column;
-  counts[camera.image.w + column] = 0u;  // row 0 (the tables move when the grid does)
-  uint entry = camera.image.w + stride + column;
+  uint entry = camera.image.w + column + 1u;
+  counts[entry] = 0u;  // row 0 (the tables move when the grid does)
   uint count = 0u;
   for (uint row = 0u; row < camera.window.w; ++row) {
     count += foreground(pixel) ? 1u : 0u;
+    entry += stride;
     counts[entry] = count;
     pixel += camera.image.y;
-    entry += stride;
+  }
+}
+
+// One table row of one camera (gl_WorkGroupID.y), after classifyColumn: the column counts summed
+// left to right, so entry (row, column) counts the first `row` rows of the first `column`
+// columns; entry (row, 0) zero.
+void sumRow() {
+  const CarveCamera camera = cameras[gl_WorkGroupID.y];
+  const uint row = gl_GlobalInvocationID.x;
+  if (row > camera.window.w) return;
+  uint entry = camera.image.w + row * (camera.window.z + 1u);
+  counts[entry] = 0u;
+  uint sum = 0u;
+  for (uint column = 0u; column < camera.window.z; ++column) {
+    ++entry;
+    sum += counts[entry];
+    counts[entry] = sum;
   }
 }
 
 void main() {
   if (params.mode == CARVE_MODE_CLASSIFY) {
     classifyColumn();
+    return;
+  }
+  if (params.mode == CARVE_MODE_SUM_ROWS) {
+    sumRow();
     return;
   }
   const uint id = gl_GlobalInvocationID.x;

@@ -141,7 +141,7 @@ void VoxelCarver::setGrid(const CarveGrid& grid) {
   for (std::size_t c = 0; c < cameras_.size(); ++c) {
     cameras_[c].window = classifiedWindow(camera_models_[c], grid);
     cameras_[c].image.w = first_entry;
-    first_entry += cameras_[c].window.z * (cameras_[c].window.w + 1);
+    first_entry += CARVE_TABLE_ENTRIES(cameras_[c].window.z, cameras_[c].window.w);
   }
   params_.origin_voxel = {static_cast<float>(grid.origin.x()), static_cast<float>(grid.origin.y()),
                           static_cast<float>(grid.origin.z()), static_cast<float>(grid.voxel)};

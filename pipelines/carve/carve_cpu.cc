@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cmath>
 
+#include <opencv2/imgproc.hpp>
+
 namespace pirouette::carve {
 namespace {
 
@@ -125,35 +127,31 @@ class Reference {
     return true;
   }
 
-  // Each camera's column counts over its window: entry (i, j) = the foreground pixels among
-  // the first j window rows of window column i (as the shader's classify pass writes them).
+  // Each camera's summed-area table over its window (cv::integral of the foreground mask): entry
+  // (row, column) = the foreground pixels of the window's first `row` rows and `column` columns.
   void buildTables() {
     tables_.clear();
     for (const CarveCamera& camera : cameras_) {
-      const std::uint32_t columns = camera.window.z, rows = camera.window.w;
-      std::vector<std::uint32_t> table(std::size_t{columns} * (rows + 1), 0u);
-      for (std::uint32_t j = 0; j < rows; ++j)
-        for (std::uint32_t i = 0; i < columns; ++i) {
-          const std::uint32_t pixel = camera.image.x + (camera.window.y + j) * camera.image.y + camera.window.x + i;
-          table[(j + 1) * columns + i] = table[j * columns + i] + (foreground(pixel) ? 1u : 0u);
-        }
+      cv::Mat mask(int(camera.window.w), int(camera.window.z), CV_8UC1);
+      for (int j = 0; j < mask.rows; ++j)
+        for (int i = 0; i < mask.cols; ++i)
+          mask.at<std::uint8_t>(j, i) = foreground(camera.image.x + (camera.window.y + j) * camera.image.y + camera.window.x + i) ? 1 : 0;
+      cv::Mat table;
+      cv::integral(mask, table, CV_32S);
       tables_.push_back(std::move(table));
     }
   }
 
-  // The foreground pixels of an image rectangle (inclusive bounds) from camera c's column
-  // counts; pixels outside the window count as background.
+  // The foreground pixels of an image rectangle (inclusive bounds) from camera c's table;
+  // pixels outside the window count as background.
   std::uint32_t foregroundCount(std::size_t c, int px0, int px1, int py0, int py1) const {
     const CarveCamera& camera = cameras_[c];
     const int wx = int(camera.window.x), wy = int(camera.window.y);
     const int x0 = std::max(px0, wx) - wx, x1 = std::min(px1, wx + int(camera.window.z) - 1) - wx;
     const int y0 = std::max(py0, wy) - wy, y1 = std::min(py1, wy + int(camera.window.w) - 1) - wy;
     if (x0 > x1 || y0 > y1) return 0;
-    const std::uint32_t* top = tables_[c].data() + std::size_t(y0) * camera.window.z;
-    const std::uint32_t* bottom = tables_[c].data() + std::size_t(y1 + 1) * camera.window.z;
-    std::uint32_t sum = 0;
-    for (int x = x0; x <= x1; ++x) sum += bottom[x] - top[x];
-    return sum;
+    const cv::Mat& table = tables_[c];
+    return std::uint32_t(table.at<int>(y1 + 1, x1 + 1) - table.at<int>(y1 + 1, x0) - table.at<int>(y0, x1 + 1) + table.at<int>(y0, x0));
   }
 
   Coverage cellCoverage(std::uint32_t cell, std::uint32_t level, std::uint32_t levels) const {
@@ -218,7 +216,7 @@ class Reference {
   const std::vector<CarveCamera>& cameras_;
   const std::vector<std::uint32_t>& pixels_;
   const std::vector<BackgroundStats>& background_;
-  std::vector<std::vector<std::uint32_t>> tables_;  // per camera: window columns × (rows + 1)
+  std::vector<cv::Mat> tables_;  // per camera: (window rows + 1) × (columns + 1), CV_32S
 };
 
 }  // namespace

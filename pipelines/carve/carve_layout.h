@@ -4,12 +4,13 @@
 // First the pixels: in each camera, only those inside its window (the rectangle the whole grid
 // projects to, with a margin; pixels nobody looks at are never classified) are classified
 // once per frame as foreground or background (background model or given silhouette), one
-// invocation per window column, top to bottom, into a table of column counts: entry
-// (column, row) counts the foreground pixels of that column's first `row` window rows (row 0 is
-// zero). A rectangle's foreground count is then two reads per
-// column it spans (a footprint spans a few columns: 2–3 for a 2 cm voxel at 320×240, ~12 for a
-// 16 cm cell), with no second pass over the image.
-//
+// invocation per window column, top to bottom, into that column's running counts; a second
+// dispatch, one invocation per window row, sums them along the row. The result is a
+// summed-area table (as cv::integral's): entry (row, column) counts the foreground pixels of the
+// window's first `row` rows and first `column` columns (row 0 and column 0 are zero). A
+// rectangle's foreground count is then four reads whatever its size (the column counts alone
+// needed two per column: measured, the reads were ~30 % of the carve on lavapipe).
+
 // Then the hierarchy. Level 0 tests every coarse cell of the grid; each level after it tests
 // the 8 children of each cell the level before kept. One invocation tests 8 cells together (a
 // parent's children, or at level 0 a block of 2 × 2 × 2 coarse cells) and projects the 27
@@ -23,7 +24,8 @@
 // the pixels its centre projects to. (The footprint's majority rather than the centre's pixel
 // alone: a voxel straddling a silhouette's edge is decided by how much of it is inside.)
 //
-// Dispatches per frame: classify, then one per level (1 + levels below the coarse one + 1),
+// Dispatches per frame: classify, sum the rows, then one per level (2 + levels below the coarse
+// one + 1),
 // all in one command buffer. Each level sizes the next one's indirect dispatch as it keeps
 // cells (atomicMax of the groups needed), so nothing runs between levels.
 //
@@ -31,8 +33,8 @@
 // given silhouette in alpha (255 = foreground). 2: background statistics per pixel (same
 // order). 3: two cell lists (ping-pong, max_cells each: level l writes list l % 2). 4:
 // counters, and per level the cells it kept and the next level's indirect dispatch size. 5:
-// voxels out. 6: the column-count tables, one uint per entry, window columns × (window rows +
-// 1) per camera, row-major, cameras one after another.
+// voxels out. 6: the summed-area tables, one uint per entry, (window columns + 1) × (window
+// rows + 1) per camera (CARVE_TABLE_ENTRIES), row-major, cameras one after another.
 #ifndef PIROUETTE_PIPELINES_CARVE_LAYOUT_H
 #define PIROUETTE_PIPELINES_CARVE_LAYOUT_H  // include guard, not #pragma once: GLSL includes this too
 #include "pipelines/shared_layout.h"
@@ -54,6 +56,9 @@
 
 #define CARVE_MODE_TEST 0u      // test the cells of `level` (level > 0: the children of level − 1's cells)
 #define CARVE_MODE_CLASSIFY 1u  // groups (window columns / CARVE_GROUP_SIZE, cameras): column counts
+#define CARVE_MODE_SUM_ROWS 2u  // groups ((window rows + 1) / CARVE_GROUP_SIZE, cameras): the table's rows
+// A camera's summed-area table: its entries, for a window of `columns` × `rows` pixels.
+#define CARVE_TABLE_ENTRIES(columns, rows) (((columns) + 1u) * ((rows) + 1u))
 #define CARVE_MAX_LEVELS 8u     // levels below the coarse one, at most
 
 // Binding 4 as words (GLSL atomics want plain uints); CarveState below is the same memory.

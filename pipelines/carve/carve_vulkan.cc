@@ -58,7 +58,8 @@ void CarveVulkan::upload(bool static_inputs_changed) {
   // The windows (and so the tables' size) change with the grid; the classify pass writes every
   // entry it reads, row 0 included, so a grown table needs no clearing.
   std::size_t entries = 1;
-  for (const CarveCamera& camera : cameras_) entries = std::max<std::size_t>(entries, camera.image.w + camera.window.z * (camera.window.w + 1));
+  for (const CarveCamera& camera : cameras_)
+    entries = std::max<std::size_t>(entries, camera.image.w + CARVE_TABLE_ENTRIES(camera.window.z, camera.window.w));
   if (!buffers_->counts || buffers_->counts->bytes() < entries * sizeof(std::uint32_t)) {
     buffers_->counts.emplace(*context_, entries * sizeof(std::uint32_t), gpu::BufferRole::kInput);
     pipeline_.bind(CARVE_BINDING_COUNTS, *buffers_->counts);
@@ -75,14 +76,17 @@ CarveResult CarveVulkan::evaluate() {
   for (CarveLevelState& level : initial.levels) level.groups_y = level.groups_z = 1;
   // Level 0: one invocation per block of 2 × 2 × 2 coarse cells.
   const std::uint32_t blocks = ((params_.coarse_dims.x + 1) / 2) * ((params_.coarse_dims.y + 1) / 2) * ((params_.coarse_dims.z + 1) / 2);
-  std::uint32_t columns = 1;
-  for (const CarveCamera& camera : cameras_) columns = std::max(columns, camera.window.z);
+  std::uint32_t columns = 1, rows = 1;
+  for (const CarveCamera& camera : cameras_) columns = std::max(columns, camera.window.z), rows = std::max(rows, camera.window.w);
   const auto groups = [](std::uint32_t n) { return (n + CARVE_GROUP_SIZE - 1) / CARVE_GROUP_SIZE; };
   batch_.begin();
   batch_.beginStage("carve");
   CarveParams params = params_;
   params.mode = CARVE_MODE_CLASSIFY;
   batch_.dispatch(pipeline_, gpu::CommandBatch::bytesOf(params), groups(columns), static_cast<std::uint32_t>(cameras_.size()));
+  batch_.barrier();
+  params.mode = CARVE_MODE_SUM_ROWS;
+  batch_.dispatch(pipeline_, gpu::CommandBatch::bytesOf(params), groups(rows + 1), static_cast<std::uint32_t>(cameras_.size()));
   params.mode = CARVE_MODE_TEST;
   for (std::uint32_t level = 0; level <= levels; ++level) {
     batch_.barrier();

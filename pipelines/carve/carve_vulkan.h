@@ -10,7 +10,7 @@
 
 namespace pirouette::carve {
 
-// shaders/carve.comp: one dispatch classifies the pixels into each camera's column counts, then
+// shaders/carve.comp: two dispatches classify the pixels into each camera's summed-area table, then
 // one dispatch per level, the levels after the first sized by the device itself (indirect
 // dispatch), all in one command buffer, one submit, no read-back between levels.
 class CarveVulkan final : public VoxelCarver {
@@ -21,7 +21,7 @@ class CarveVulkan final : public VoxelCarver {
 
   std::string name() const override { return "vulkan"; }
   std::vector<StageTiming> timings() const override { return batch_.stageTimings(); }
-  int dispatchesPerFrame() const { return 2 + static_cast<int>(params_.coarse_dims.w); }
+  int dispatchesPerFrame() const { return 3 + static_cast<int>(params_.coarse_dims.w); }
 
  protected:
   void upload(bool static_inputs_changed) override;

@@ -203,7 +203,7 @@ TEST(Carve, TheClassifiedWindowsHoldEveryFootprint) {
     EXPECT_LT(camera.window.z * camera.window.w, camera.image.y * camera.image.z) << "the volume does not fill the image";
     camera.window = {0, 0, camera.image.y, camera.image.z};
     camera.image.w = first_entry;
-    first_entry += camera.window.z * (camera.window.w + 1);
+    first_entry += CARVE_TABLE_ENTRIES(camera.window.z, camera.window.w);
   }
   CarveCpu unwindowed;
   unwindowed.setInputs(windowed.params(), whole, windowed.pixels(), windowed.background());
