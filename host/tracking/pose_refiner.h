@@ -50,6 +50,7 @@ class PoseRefiner {
   const vision::AppearanceModel& appearance_;
   RefineOptions options_;
   std::vector<Eigen::Vector3d> positions_, colours_;
+  std::vector<double> colour_terms_;  // voxel i, blob j at i·blobs + j: ln π_j + ln N(c_i; ν_j, Λ_j), π with the outliers' share out
   double log_outlier_ = 0;
 };
 
