@@ -170,8 +170,13 @@ TEST(Studio, NoRoomSurfaceCanHideTheSubjectFromTheForegroundTest) {
   }
   ASSERT_GE(seen.size(), 12u * 5) << "the builtin subject has five materials with colour";
   for (int c = 0; c < 4; ++c) {
+    // The learned mean's own error eats into the studio's one-σ margin, amplified by the
+    // brightness ratio α (up to 1/darkest_shadow) when the subject is brighter than the surface:
+    // from 32 frames, a dark furniture band's mean 1.2 grey levels off (3.4 standard errors, one
+    // pixel of the 300 000; one-sided p ≈ 3e-4) hid the blue shirt in ~1 run of 50. From 64
+    // frames the same error is 4.8 standard errors (p ≈ 8e-7).
     std::vector<cv::Mat> empty;
-    for (int b = 0; b < 32; ++b) empty.push_back(studio.renderBackground(c, -1 - b));
+    for (int b = 0; b < 64; ++b) empty.push_back(studio.renderBackground(c, -1 - b));
     const vision::BackgroundModel background = vision::BackgroundModel::learn(empty);
     const vision::ForegroundThresholds& thresholds = background.thresholds();
     int hidden = 0;
