@@ -1,5 +1,5 @@
 #version 450
-// Blob EM, one workgroup per tile of voxels, every hypothesis: the E-step (ln p of each voxel by
+// Blob EM, one workgroup per tile of voxels and group of hypotheses: the E-step (ln p of each voxel by
 // log-sum-exp) and, in BLOB_EM_MODE_FIT, the tile's partial sums of the M-step's statistics. See
 // pipelines/blob_em/blob_em_layout.h for the buffers and why the work is laid out as it is;
 // pipelines/blob_em/blob_em_cpu.cc is the same algorithm in double.
@@ -58,15 +58,15 @@ void expectation(uint hypothesis, vec3 x[VOXELS_HELD], vec3 c[VOXELS_HELD], uint
   }
 }
 
-// One batch of the tile: its voxels loaded once, then the E-step for every hypothesis.
-void expectBatch(uint first, uint end) {
+// One batch of the tile: its voxels loaded once, then the E-step for the workgroup's hypotheses.
+void expectBatch(uint first, uint end, uint first_hypothesis, uint end_hypothesis) {
   vec3 x[VOXELS_HELD], c[VOXELS_HELD];
   [[unroll]] for (uint k = 0u; k < VOXELS_HELD; ++k) {
     const uint v = min(first + gl_LocalInvocationID.x + k * BLOB_EM_GROUP_SIZE, end - 1u);
     x[k] = voxels[v].position.xyz;
     c[k] = voxels[v].colour.xyz;
   }
-  for (uint h = 0u; h < params.hypothesis_count; ++h) expectation(h, x, c, first, end);
+  for (uint h = first_hypothesis; h < end_hypothesis; ++h) expectation(h, x, c, first, end);
 }
 
 // The statistics of blobs `first_blob` … + BLOBS_HELD − 1 (clamped to the last; the caller keeps
@@ -103,14 +103,18 @@ void main() {
   const uint tile = gl_WorkGroupID.x;
   const uint first = tile * BLOB_EM_TILE_VOXELS;
   const uint end = min(first + BLOB_EM_TILE_VOXELS, params.voxel_count);
-  for (uint batch = first; batch < end; batch += BATCH_VOXELS) expectBatch(batch, min(batch + BATCH_VOXELS, end));
+  // The workgroup's hypotheses (see BLOB_EM_HYPOTHESES_PER_GROUP for why not all of them).
+  const uint first_hypothesis = gl_WorkGroupID.y * BLOB_EM_HYPOTHESES_PER_GROUP;
+  const uint end_hypothesis = min(first_hypothesis + BLOB_EM_HYPOTHESES_PER_GROUP, params.hypothesis_count);
+  for (uint batch = first; batch < end; batch += BATCH_VOXELS)
+    expectBatch(batch, min(batch + BATCH_VOXELS, end), first_hypothesis, end_hypothesis);
   if (params.mode != BLOB_EM_MODE_FIT) return;
   memoryBarrierBuffer();
   barrier();
   // Whole subgroups without a blob skip the statistics.
   const uint first_blob = gl_LocalInvocationID.x * BLOBS_HELD;
   if (gl_SubgroupID * gl_SubgroupSize * BLOBS_HELD >= params.blob_count) return;
-  for (uint h = 0u; h < params.hypothesis_count; ++h) {
+  for (uint h = first_hypothesis; h < end_hypothesis; ++h) {
     EmPartial s[BLOBS_HELD];
     accumulate(h, first_blob, first, end, s);
     [[unroll]] for (uint w = 0u; w < BLOBS_HELD; ++w) {

@@ -11,7 +11,8 @@
 // Binding 3: partial sums of the M-step's statistics, one EmPartial per tile × hypothesis × blob.
 //
 // One fit is one command buffer: per iteration an accumulate dispatch (one workgroup per tile of
-// BLOB_EM_TILE_VOXELS voxels, all hypotheses: E-step and partial statistics) and an update
+// BLOB_EM_TILE_VOXELS voxels and group of BLOB_EM_HYPOTHESES_PER_GROUP hypotheses: E-step and
+// partial statistics) and an update
 // dispatch (one workgroup per hypothesis: sums the tiles' partials, M-step); then a last
 // accumulate dispatch in likelihood mode (E-step only) scores the returned blobs.
 //
@@ -35,6 +36,13 @@
 #define BLOB_EM_BLOBS_PER_INVOCATION 3    // blobs whose statistics one invocation gathers
 #define BLOB_EM_TILE_VOXELS 1024          // voxels per accumulate workgroup, 512 per E-step batch
 #define BLOB_EM_MAX_BLOBS 64              // blobs per hypothesis: one update invocation each
+// Hypotheses per accumulate workgroup (the dispatch's y: groups of them). Not all in one:
+// lavapipe (llvmpipe's loop limiter) ends every loop of an invocation once the invocation has
+// run 65 535 loop iterations in all, silently. One workgroup per tile for all of a search's
+// 360 starts ran ~2 × 360 × 18 E-step and 1024 statistics iterations per start, and the
+// statistics of every start after the ~50th were never written (their partial sums were
+// whatever the memory held). 16 hypotheses: 16 × (2 × 64 + 1024) ≈ 18 000 at most.
+#define BLOB_EM_HYPOTHESES_PER_GROUP 16
 #define BLOB_EM_BINDING_VOXELS 0
 #define BLOB_EM_BINDING_BLOBS 1
 #define BLOB_EM_BINDING_DENSITIES 2

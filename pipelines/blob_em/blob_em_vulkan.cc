@@ -7,6 +7,7 @@ namespace pirouette::blob_em {
 namespace {
 
 uint32_t tilesFor(uint32_t voxels) { return (voxels + BLOB_EM_TILE_VOXELS - 1) / BLOB_EM_TILE_VOXELS; }
+uint32_t hypothesisGroupsFor(uint32_t hypotheses) { return (hypotheses + BLOB_EM_HYPOTHESES_PER_GROUP - 1) / BLOB_EM_HYPOTHESES_PER_GROUP; }
 
 EmParams paramsFor(const FitOptions& options, uint32_t voxels, uint32_t hypotheses, uint32_t blobs) {
   EmParams params{};
@@ -71,7 +72,7 @@ void BlobFitterVulkan::fit(const FitOptions& options) {
 }
 
 void BlobFitterVulkan::record(const FitOptions& options) {
-  const uint32_t tiles = tilesFor(voxel_count_);
+  const uint32_t tiles = tilesFor(voxel_count_), groups = hypothesisGroupsFor(fitted_hypotheses_);
   // With fewer hypotheses fitted than sized for, the fitted blobs follow those hypotheses'
   // initial ones (the layout of a pass sized for that many).
   const uint32_t fitted_offset = fitted_hypotheses_ * blobs_;
@@ -81,14 +82,14 @@ void BlobFitterVulkan::record(const FitOptions& options) {
   for (uint32_t iteration = 0; iteration < options.iterations; ++iteration) {
     params.previous_offset = iteration == 0 ? 0 : fitted_offset;
     params.mode = BLOB_EM_MODE_FIT;
-    batch_.dispatch(accumulate_, gpu::CommandBatch::bytesOf(params), tiles);
+    batch_.dispatch(accumulate_, gpu::CommandBatch::bytesOf(params), tiles, groups);
     batch_.barrier();
     batch_.dispatch(update_, gpu::CommandBatch::bytesOf(params), fitted_hypotheses_);
     batch_.barrier();
   }
   params.previous_offset = options.iterations == 0 ? 0 : fitted_offset;
   params.mode = BLOB_EM_MODE_LIKELIHOOD;
-  batch_.dispatch(accumulate_, gpu::CommandBatch::bytesOf(params), tiles);
+  batch_.dispatch(accumulate_, gpu::CommandBatch::bytesOf(params), tiles, groups);
   batch_.endStage();
 }
 

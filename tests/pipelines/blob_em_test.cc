@@ -459,7 +459,10 @@ TEST_P(BlobEmParity, VulkanMatchesTheCpuReference) {
 INSTANTIATE_TEST_SUITE_P(BlobEmSizes, BlobEmParity,
                          ::testing::Values(ParityCase{1, 1, 1, false}, ParityCase{100, 2, 3, false}, ParityCase{257, 3, 7, true},
                                            ParityCase{5000, 4, 24, false}, ParityCase{12000, 4, 30, true},
-                                           ParityCase{3000, 2, 64, false}, ParityCase{2500, 4, 17, true, true}),
+                                           ParityCase{3000, 2, 64, false}, ParityCase{2500, 4, 17, true, true},
+                                           // A search's batch: lavapipe's loop limiter cut the statistics of
+                                           // every start after the ~50th when one workgroup ran them all.
+                                           ParityCase{3000, 360, 18, true}),
                          [](const auto& info) {
                            const ParityCase& c = info.param;
                            return "N" + std::to_string(c.voxels) + "_H" + std::to_string(c.hypotheses) + "_B" +
