@@ -11,7 +11,7 @@
 namespace pirouette::blob_em {
 
 // shaders/blob_em_accumulate.comp and blob_em_update.comp: per iteration an accumulate dispatch
-// (one workgroup per tile of voxels) and an update dispatch (one per hypothesis), then one
+// (one workgroup per tile of voxels and group of 16 hypotheses) and an update dispatch (one per hypothesis), then one
 // accumulate dispatch for the log-likelihood; every hypothesis and iteration in one command
 // buffer, one submit.
 class BlobFitterVulkan final : public BlobFitter {
