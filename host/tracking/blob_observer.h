@@ -43,17 +43,17 @@ struct ObserverOptions {
   // after five. At an estimated pose EM must be free to move the blobs onto the body.
   int learn_iterations = 1;
   // Fits run every start for this many EM iterations, then only the best (by BlobObserver::fit's
-  // choice, then by likelihood) for the rest: one in a frame's fit, search_keep in a search;
-  // 0: every start runs every iteration. Measured with 1 (VLMM, 150
-  // frames): in a frame's fit the start chosen after one iteration was the one chosen after five
-  // on all 968 frames of seed 1 on the studio's test phrase and CMU 60_12, 94_13, 135_04 (always
-  // the last estimate); in the searches of CMU 94_13 (360 starts) the eight best after five
-  // iterations were among the best 48 after one. Seeds 1–3, average max-joint mm and fps, every
-  // start to the end → pruned: 60_12 194 → 198, 10 → 12 fps; 94_13 457 → 441, 3.6 → 5.0 fps;
-  // 135_04 286 → 229, 6.7 → 7.4 fps (fps of idle runs on different days). Keeping 128 in
-  // searches was no better (135_04 237, 94_13 459 mm).
+  // choice, then by likelihood) for the rest: one in a frame's fit, search_keep in a search (0:
+  // a search fits every start to the end); 0: every start runs every iteration. Measured with 1
+  // (VLMM, 150 frames): in a frame's fit the start chosen after one iteration was the one chosen
+  // after five on all 968 frames of seed 1 on the studio's test phrase and CMU 60_12, 94_13,
+  // 135_04 (always the last estimate). In searches pruning hurts: with every start fitted (after
+  // the Vulkan fit of large batches was fixed, see blob_em_layout.h), keeping the best 64 of 360
+  // gave 135_04 280, 399, 387 mm (seeds 1–3) against 165, 244, 203 with none dropped; 60_12
+  // 198, 200 against 201, 191; 94_13 619 against 618 (seed 1). The price: 135_04 ran at 4.5–6.8
+  // fps against 6.5–7.3.
   int prune_after = 1;
-  int search_keep = 64;
+  int search_keep = 0;
   double outlier_weight = 0.05;  // the visual hull's ghost volume, for blob EM
   double lost_gain = 0.25;       // nats per voxel over one Gaussian; below: lost
   // D_KL(F_h‖G_h) of the chosen start above which every start was wrong: EM had to pull the
