@@ -55,8 +55,9 @@ void CarveVulkan::upload(bool static_inputs_changed) {
     pipeline_.bind(CARVE_BINDING_VOXELS, buffers_->voxels);
     copyInto(buffers_->background, background_);
   }
-  // The windows (and so the tables' size) change with the grid; the classify pass writes every
-  // entry it reads, row 0 included, so a grown table needs no clearing.
+  // The windows (and so the tables' size) change with the grid; the classify and row passes
+  // write every entry the tests read, row 0 and column 0 included, so a grown table needs no
+  // clearing.
   std::size_t entries = 1;
   for (const CarveCamera& camera : cameras_)
     entries = std::max<std::size_t>(entries, camera.image.w + CARVE_TABLE_ENTRIES(camera.window.z, camera.window.w));
