@@ -1,6 +1,6 @@
 find_package(benchmark REQUIRED)
 
-add_executable(pirouette_micro micro_kl.cc micro_refine.cc)
+add_executable(pirouette_micro micro_kl.cc micro_propagate.cc micro_refine.cc)
 target_link_libraries(pirouette_micro PRIVATE pirouette_compute pirouette_tracking benchmark::benchmark)
 # tests/support/body_voxels.h: the voxels the refiner's tests draw, header-only.
 target_include_directories(pirouette_micro PRIVATE "${PROJECT_SOURCE_DIR}/tests")

@@ -15,9 +15,10 @@ Propagator::Propagator(const motion::MotionModel& model, const body::BodyModel& 
   lower_ = body.lowerBounds().tail(joints_);
   upper_ = body.upperBounds().tail(joints_);
   for (const motion::Cluster& c : model.clusters) {
-    factors_.emplace_back(c.cov);
-    if (factors_.back().info() != Eigen::Success) throw Error("a cluster covariance is not positive definite");
-    const Eigen::MatrixXd l = factors_.back().matrixL();
+    const Eigen::LLT<Eigen::MatrixXd> factor(c.cov);
+    if (factor.info() != Eigen::Success) throw Error("a cluster covariance is not positive definite");
+    const Eigen::MatrixXd l = factor.matrixL();
+    whitening_.push_back(l.triangularView<Eigen::Lower>().solve(Eigen::MatrixXd::Identity(l.rows(), l.cols())));
     log_norm_.push_back(-l.diagonal().array().log().sum() - 0.5 * c.mean.size() * std::log(2 * M_PI));
     const int n = joints_;
     const Eigen::LLT<Eigen::MatrixXd> angles(c.cov.topLeftCorner(n, n));
@@ -29,7 +30,7 @@ Propagator::Propagator(const motion::MotionModel& model, const body::BodyModel& 
 }
 
 double Propagator::logDensity(int cluster, const Eigen::VectorXd& feature) const {
-  const Eigen::VectorXd z = factors_[cluster].matrixL().solve(feature - model_.clusters[cluster].mean);
+  const Eigen::VectorXd z = whitening_[cluster].triangularView<Eigen::Lower>() * (feature - model_.clusters[cluster].mean);
   return log_norm_[cluster] - 0.5 * z.squaredNorm();
 }
 

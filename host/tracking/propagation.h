@@ -89,7 +89,10 @@ class Propagator {
   PropagationOptions options_;
   int joints_ = 0;
   Eigen::VectorXd lower_, upper_;
-  std::vector<Eigen::LLT<Eigen::MatrixXd>> factors_;
+  // Per cluster, L⁻¹ of Σ = L Lᵀ (lower triangular): the Mahalanobis distance of eq. 2's
+  // densities as a product rather than a triangular solve, whose rows wait on each other
+  // (BM_Propagate, 1000 particles, alternated runs: 4.6–5.9 → 3.9–4.2 ms).
+  std::vector<Eigen::MatrixXd> whitening_;
   // Per cluster, ẋ | x ~ N(μ_ẋ + A (x − μ_x), L Lᵀ): A and L.
   std::vector<Eigen::MatrixXd> velocity_gain_, velocity_factor_;
   std::vector<double> log_norm_;

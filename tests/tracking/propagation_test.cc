@@ -4,6 +4,8 @@
 #include <numeric>
 
 #include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
+#include <Eigen/LU>
 #include <gtest/gtest.h>
 
 #include "body/body_model.h"
@@ -105,6 +107,56 @@ TEST(Propagation, TransitionsFollowEquationTwo) {
     expected[k] = std::exp(-0.5 * (from.feature - means[k]).squaredNorm() / (sd * sd)) * prior;
   }
   const double total = std::accumulate(expected.begin(), expected.end(), 0.0);
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  constexpr int kDraws = 20000;
+  std::vector<int> counts(3);
+  for (int n = 0; n < kDraws; ++n) {
+    Particle p = from;
+    propagator.propagate(p, rng);
+    ++counts[p.cluster];
+  }
+  double chi2 = 0;
+  for (int k = 0; k < 3; ++k) {
+    const double e = kDraws * expected[k] / total;
+    chi2 += (counts[k] - e) * (counts[k] - e) / e;
+  }
+  EXPECT_LT(chi2, 18.4) << "χ² with 2 degrees of freedom; 18.4 is its 99.99 % quantile";
+}
+
+// Eq. 2 with full covariances of different shapes and sizes: the density's whitening, its
+// normalisation and its ½ all show in the draws. The expected probabilities come from the
+// covariance's inverse and determinant, not from the Cholesky factor the propagator uses.
+TEST(Propagation, TransitionsWeighFullCovariances) {
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const Eigen::VectorXd centre = midRange(body);
+  motion::MotionModel model = handModel({centre, centre, centre}, 0.3, 0.2, {0, 1, 0, 2, 1, 2, 0, 1, 2, 1, 0, 2, 0, 1});
+  // Chosen so the Mahalanobis distances differ (0.4 to 11) while each cluster keeps ≥ 18 % of
+  // the draws: a density off by 10 % in its exponent moves the draws by χ² ≈ 1300.
+  const double angles[] = {-1.2, 0.0, -0.4}, long_sd[] = {0.54, 0.14, 0.11}, short_sd[] = {0.57, 0.08, 0.08};
+  for (int k = 0; k < 3; ++k) {
+    const Eigen::Matrix2d rotation = Eigen::Rotation2Dd(angles[k]).toRotationMatrix();
+    model.clusters[k].cov.topLeftCorner<2, 2>() =
+        rotation * Eigen::Vector2d(long_sd[k] * long_sd[k], short_sd[k] * short_sd[k]).asDiagonal() * rotation.transpose();
+    model.clusters[k].sqrt_cov = Eigen::LLT<Eigen::MatrixXd>(model.clusters[k].cov).matrixL();
+  }
+  PropagationOptions options;
+  options.min_transition = 0;
+  const Propagator propagator(model, body, options);
+  Particle from;
+  from.feature = centre;
+  from.feature.head<2>() += Eigen::Vector2d(0.3, -0.2);
+  from.cluster = 0;
+  from.state = model.vlmm.next(model.vlmm.startState(), 0);
+  std::vector<double> expected(3);
+  for (int k = 0; k < 3; ++k) {
+    const Eigen::MatrixXd& cov = model.clusters[k].cov;
+    const Eigen::VectorXd d = from.feature - centre;
+    const double prior = k == 0 ? 0.2 : 0.8 * model.vlmm.probability(from.state, k) / (1 - model.vlmm.probability(from.state, 0));
+    expected[k] = std::exp(-0.5 * d.dot(cov.inverse() * d)) / std::sqrt(cov.determinant()) * prior;
+  }
+  const double total = std::accumulate(expected.begin(), expected.end(), 0.0);
+  for (const double e : expected) ASSERT_GT(e / total, 0.1) << "every cluster drawn often enough to test";
   PIROUETTE_FRESH_SEED(seed);
   Rng rng(seed);
   constexpr int kDraws = 20000;
