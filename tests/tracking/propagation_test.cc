@@ -46,6 +46,26 @@ Eigen::VectorXd midRange(const body::BodyModel& body) {
   return x;
 }
 
+// χ² of the clusters 20 000 propagations from `from` land in against probabilities ∝ `expected`.
+double transitionChiSquare(const Propagator& propagator, const Particle& from, const std::vector<double>& expected,
+                           std::uint64_t seed) {
+  const double total = std::accumulate(expected.begin(), expected.end(), 0.0);
+  Rng rng(seed);
+  constexpr int kDraws = 20000;
+  std::vector<int> counts(expected.size());
+  for (int n = 0; n < kDraws; ++n) {
+    Particle p = from;
+    propagator.propagate(p, rng);
+    ++counts[p.cluster];
+  }
+  double chi2 = 0;
+  for (std::size_t k = 0; k < expected.size(); ++k) {
+    const double e = kDraws * expected[k] / total;
+    chi2 += (counts[k] - e) * (counts[k] - e) / e;
+  }
+  return chi2;
+}
+
 TEST(Propagation, OneClusterWithoutNoiseIsConstantVelocity) {
   const body::BodyModel& body = body::BodyModel::builtin();
   const int j = static_cast<int>(body.dofs().size());
@@ -106,22 +126,9 @@ TEST(Propagation, TransitionsFollowEquationTwo) {
     const double prior = k == 0 ? 0.6 : 0.4 * model.vlmm.probability(from.state, k) / (1 - model.vlmm.probability(from.state, 0));
     expected[k] = std::exp(-0.5 * (from.feature - means[k]).squaredNorm() / (sd * sd)) * prior;
   }
-  const double total = std::accumulate(expected.begin(), expected.end(), 0.0);
   PIROUETTE_FRESH_SEED(seed);
-  Rng rng(seed);
-  constexpr int kDraws = 20000;
-  std::vector<int> counts(3);
-  for (int n = 0; n < kDraws; ++n) {
-    Particle p = from;
-    propagator.propagate(p, rng);
-    ++counts[p.cluster];
-  }
-  double chi2 = 0;
-  for (int k = 0; k < 3; ++k) {
-    const double e = kDraws * expected[k] / total;
-    chi2 += (counts[k] - e) * (counts[k] - e) / e;
-  }
-  EXPECT_LT(chi2, 18.4) << "χ² with 2 degrees of freedom; 18.4 is its 99.99 % quantile";
+  EXPECT_LT(transitionChiSquare(propagator, from, expected, seed), 18.4)
+      << "χ² with 2 degrees of freedom; 18.4 is its 99.99 % quantile";
 }
 
 // Eq. 2 with full covariances of different shapes and sizes: the density's whitening, its
@@ -158,20 +165,8 @@ TEST(Propagation, TransitionsWeighFullCovariances) {
   const double total = std::accumulate(expected.begin(), expected.end(), 0.0);
   for (const double e : expected) ASSERT_GT(e / total, 0.1) << "every cluster drawn often enough to test";
   PIROUETTE_FRESH_SEED(seed);
-  Rng rng(seed);
-  constexpr int kDraws = 20000;
-  std::vector<int> counts(3);
-  for (int n = 0; n < kDraws; ++n) {
-    Particle p = from;
-    propagator.propagate(p, rng);
-    ++counts[p.cluster];
-  }
-  double chi2 = 0;
-  for (int k = 0; k < 3; ++k) {
-    const double e = kDraws * expected[k] / total;
-    chi2 += (counts[k] - e) * (counts[k] - e) / e;
-  }
-  EXPECT_LT(chi2, 18.4) << "χ² with 2 degrees of freedom; 18.4 is its 99.99 % quantile";
+  EXPECT_LT(transitionChiSquare(propagator, from, expected, seed), 18.4)
+      << "χ² with 2 degrees of freedom; 18.4 is its 99.99 % quantile";
 }
 
 // A cluster change keeps the particle's angles and draws its velocities from the new cluster
