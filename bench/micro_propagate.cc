@@ -1,7 +1,7 @@
 // Micro benchmark of the VLMM propagation the tracker runs on every particle of every frame (CPU):
 //   build/pirouette_micro --benchmark_filter=Propagat
 // on a model shaped like the one learned from the CMU takes (45 clusters, full covariances over
-// the 38-D feature, a VLMM over labels of a sparse chain), 1000 particles per iteration.
+// the 38-D feature, a VLMM over a chain of labels), 1000 particles per iteration.
 #include <benchmark/benchmark.h>
 
 #include "body/body_model.h"
@@ -28,10 +28,11 @@ motion::MotionModel cmuShapedModel(const body::BodyModel& body, int clusters, Rn
     c.sqrt_cov = Eigen::LLT<Eigen::MatrixXd>(c.cov).matrixL();
     model.clusters.push_back(c);
   }
-  // Labels from a sparse chain (each cluster leads to one of 3 others), as a dance's are.
+  // Labels from a chain where each cluster leads to 30 others: the tracker weighs ~30 of the
+  // CMU model's 45 clusters per particle (measured on 60_12 and 135_04).
   std::vector<int> labels = {0};
   for (int i = 0; i < 20000; ++i) {
-    const int next = (labels.back() * 7 + 1 + static_cast<int>(rng.uniform(0, 3 - 1e-9))) % clusters;
+    const int next = (labels.back() * 7 + 1 + static_cast<int>(rng.uniform(0, 30 - 1e-9))) % clusters;
     labels.push_back(next);
   }
   model.vlmm = motion::Vlmm::learn({labels}, clusters, {});

@@ -91,7 +91,9 @@ class Propagator {
   Eigen::VectorXd lower_, upper_;
   // Per cluster, L⁻¹ of Σ = L Lᵀ (lower triangular): the Mahalanobis distance of eq. 2's
   // densities as a product rather than a triangular solve, whose rows wait on each other
-  // (BM_Propagate, 1000 particles, alternated runs: 4.6–5.9 → 3.9–4.2 ms).
+  // (BM_Propagate, 1000 particles weighing ~30 clusters each, as the tracker's do; alternated
+  // runs, medians: 17.0–18.4 → 12.8–17.0 ms. Weighing all 45 in one stacked matrix product
+  // per batch was no faster: 15.3–15.8 against 14.5–16.2).
   std::vector<Eigen::MatrixXd> whitening_;
   // Per cluster, ẋ | x ~ N(μ_ẋ + A (x − μ_x), L Lᵀ): A and L.
   std::vector<Eigen::MatrixXd> velocity_gain_, velocity_factor_;
