@@ -3,6 +3,7 @@
 // on a model shaped like the one learned from the CMU takes (45 clusters, full covariances over
 // the 38-D feature, a VLMM over a chain of labels), 1000 particles per iteration.
 #include <benchmark/benchmark.h>
+#include <Eigen/Cholesky>
 
 #include "body/body_model.h"
 #include "core/random.h"

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <numeric>
 
+#include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
 #include <Eigen/LU>
@@ -139,7 +140,7 @@ TEST(Propagation, TransitionsWeighFullCovariances) {
   const Eigen::VectorXd centre = midRange(body);
   motion::MotionModel model = handModel({centre, centre, centre}, 0.3, 0.2, {0, 1, 0, 2, 1, 2, 0, 1, 2, 1, 0, 2, 0, 1});
   // Chosen so the Mahalanobis distances differ (0.4 to 11) while each cluster keeps ≥ 18 % of
-  // the draws: a density off by 10 % in its exponent moves the draws by χ² ≈ 1300.
+  // the draws (61, 21, 18 %): with the density's ½ slipped to 0.45 the draws gave χ² ≈ 1500.
   const double angles[] = {-1.2, 0.0, -0.4}, long_sd[] = {0.54, 0.14, 0.11}, short_sd[] = {0.57, 0.08, 0.08};
   for (int k = 0; k < 3; ++k) {
     const Eigen::Matrix2d rotation = Eigen::Rotation2Dd(angles[k]).toRotationMatrix();
