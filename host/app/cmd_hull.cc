@@ -39,7 +39,9 @@ double intersectionOverUnion(const cv::Mat& a, const cv::Mat& b) {
   return either > 0 ? both / either : 1.0;
 }
 
-// The cameras side by side, the hull's silhouette tinted red over each image.
+// The cameras side by side, the hull's silhouette tinted red over each image. With given
+// silhouettes the tint says how the two agree: green where both cover a pixel, red where only
+// the hull does, blue where only the mask does (what the IoU misses, at a glance).
 cv::Mat overlayPicture(const io::Sequence& sequence, const carve::Observation& observation, const carve::CarveResult& hull, int frame) {
   constexpr int kTileHeight = 360;
   std::vector<cv::Mat> tiles;
@@ -48,7 +50,14 @@ cv::Mat overlayPicture(const io::Sequence& sequence, const carve::Observation& o
     cv::Mat image = sequence.image(static_cast<int>(c), frame);
     const cv::Mat silhouette = carve::hullSilhouette(observation.grid, hull.voxels, camera);
     cv::Mat tinted = image.clone();
-    tinted.setTo(cv::Scalar(0, 0, 255), silhouette);
+    if (sequence.hasMasks()) {
+      const cv::Mat mask = sequence.mask(static_cast<int>(c), frame);
+      tinted.setTo(cv::Scalar(0, 200, 0), silhouette & mask);
+      tinted.setTo(cv::Scalar(0, 0, 255), silhouette & ~mask);
+      tinted.setTo(cv::Scalar(255, 0, 0), mask & ~silhouette);
+    } else {
+      tinted.setTo(cv::Scalar(0, 0, 255), silhouette);
+    }
     cv::addWeighted(image, 0.55, tinted, 0.45, 0.0, image);
     const double scale = double(kTileHeight) / camera.height;
     cv::resize(image, image, {}, scale, scale, cv::INTER_AREA);

@@ -39,6 +39,9 @@ int run(int argc, char** argv) {
   app.add_option("--seed", options.seed, "Seed of every random choice")->capture_default_str();
   app.add_flag("-v,--verbose", options.verbose, "Debug logging on stderr");
   app.parse_complete_callback([&] { initLogging(options.verbose); });
+  // The global options work after the subcommand too (`pirouette hull SEQ --backend cpu`): a
+  // subcommand passes the options it does not know up to here.
+  app.fallthrough();
 
   addDevicesCommand(app, options);
   addDemoCommand(app, options);

@@ -191,9 +191,10 @@ TEST(CliHull, CarvesARenderedFrameIntoAPly) {
             0);
   const auto ply = dir / "hull.ply";
   const auto result = runCli("hull " + seq.string() + " --frame 1 --voxel 0.04 -o " + ply.string() + " --overlay " +
-                             (dir / "hull.png").string());
+                             (dir / "hull.png").string() + " --backend cpu");  // a global option after the subcommand
   ASSERT_EQ(result.exit_code, 0) << result.err;
   EXPECT_NE(result.out.find("hull frame=1 voxels="), std::string::npos) << result.out;
+  EXPECT_NE(result.out.find("backend=cpu"), std::string::npos) << result.out;
   const std::string header = readTextFile(ply).substr(0, 200);
   EXPECT_EQ(header.rfind("ply\nformat binary_little_endian 1.0\n", 0), 0u) << header;
   EXPECT_EQ(header.find("element vertex 0\n"), std::string::npos) << "an empty hull";
