@@ -49,6 +49,14 @@ std::vector<int> particleCounts(const std::string& text) {
 }
 
 // One backend, one particle count: every frame tracked, the stages' medians.
+// The pipeline stage a pass's device time belongs to (a search's blob EM is the search's).
+std::string deviceStage(const std::string& pass, bool search) {
+  if (pass == "carve") return "hull";
+  if (pass == "particle_kl") return "evaluate";
+  if (pass == "blob_em") return search ? "search" : "blob_em";
+  return pass;
+}
+
 nlohmann::ordered_json benchOne(const GlobalOptions& global, const BenchTrackCli& cli, int particles) {
   TrackSessionOptions options;
   options.sequence = cli.sequence;
@@ -59,7 +67,7 @@ nlohmann::ordered_json benchOne(const GlobalOptions& global, const BenchTrackCli
   options.tracker.seed = global.seed;
   TrackSession session(global, options);
   const auto [first, end] = frameRange(cli.frames, session.sequence().frameCount());
-  std::map<std::string, std::vector<double>> stages;
+  std::map<std::string, std::vector<double>> stages, device_stages;
   double total_ms = 0, evaluations = 0;
   int searches = 0;
   // Device work per frame: ordinary frames, and the searches (frame 0, lost frames) apart.
@@ -74,16 +82,23 @@ nlohmann::ordered_json benchOne(const GlobalOptions& global, const BenchTrackCli
     searches += search;
     (search ? search_dispatches : dispatches).push_back(static_cast<double>(after.dispatches - before.dispatches));
     (search ? search_submits : submits).push_back(static_cast<double>(after.submits - before.submits));
+    for (const auto& [pass, ms] : after.device_ms) {
+      const auto it = before.device_ms.find(pass);
+      device_stages[deviceStage(pass, search)].push_back(ms - (it == before.device_ms.end() ? 0.0 : it->second));
+    }
     total_ms += result.frame_ms;
     evaluations += static_cast<double>(result.particle_evaluations);
   }
   const double seconds = watch.seconds();
   nlohmann::ordered_json stage_ms;
   for (const auto& [name, values] : stages) stage_ms[name] = {{"median_ms", median(values)}, {"frames", values.size()}};
+  nlohmann::ordered_json device_ms = nlohmann::ordered_json::object();
+  for (const auto& [name, values] : device_stages) device_ms[name] = {{"median_ms", median(values)}, {"frames", values.size()}};
   return {{"particles", particles},
           {"frames", end - first},
           {"searches", searches},
           {"stages", stage_ms},
+          {"device_stages", device_ms},
           {"device_work_per_frame",
            {{"dispatches_median", dispatches.empty() ? 0.0 : median(dispatches)},
             {"submits_median", submits.empty() ? 0.0 : median(submits)},
@@ -110,6 +125,10 @@ void runBenchTrack(const GlobalOptions& global, const BenchTrackCli& cli) {
           std::string line = fmt::format("{:<7} {:>5} particles  {:>5.1f} fps  {:>9.0f} evals/s ", backend, n, r["fps"].get<double>(),
                                          r["particle_evals_per_s"].get<double>());
           for (const auto& [name, stage] : r["stages"].items()) line += fmt::format(" {} {:.1f}", name, stage["median_ms"].get<double>());
+          if (!r["device_stages"].empty()) {
+            line += "  device";
+            for (const auto& [name, stage] : r["device_stages"].items()) line += fmt::format(" {} {:.1f}", name, stage["median_ms"].get<double>());
+          }
           const auto& work = r["device_work_per_frame"];
           fmt::print("{} (ms, medians; searches: {}; per frame {:.0f} dispatches in {:.0f} submits, searches {:.0f} in {:.0f})\n",
                      line, r["searches"].get<int>(), work["dispatches_median"].get<double>(), work["submits_median"].get<double>(),

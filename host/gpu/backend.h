@@ -2,6 +2,7 @@
 // The choice between the Vulkan passes and their CPU references (`--backend`), made once per
 // run. Does not include Vulkan: code outside gpu/ and pipelines/ only sees this.
 #include <cstdint>
+#include <map>
 #include <memory>
 #include <string>
 #include <string_view>
@@ -19,6 +20,9 @@ enum class BackendKind { kAuto, kCpu, kVulkan };
 struct DeviceWork {
   std::uint64_t dispatches = 0;  // direct and indirect
   std::uint64_t submits = 0;
+  // Device time (timestamps) per CommandBatch stage name — a pass's own ("carve", "blob_em",
+  // "particle_kl") — summed over every submission; empty without timestamps.
+  std::map<std::string, double> device_ms;
 };
 
 BackendKind parseBackendKind(std::string_view text);  // "auto" | "cpu" | "vulkan"; throws Error

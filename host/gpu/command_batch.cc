@@ -105,6 +105,7 @@ void CommandBatch::submitAndWait() {
   const auto result = context_.device().waitForFences(*fence_, VK_TRUE, std::numeric_limits<uint64_t>::max());
   if (result != vk::Result::eSuccess) throw Error("vulkan: waiting for the fence failed: " + vk::to_string(result));
   context_.device().resetFences(*fence_);
+  for (const StageTiming& stage : stageTimings()) context_.addDeviceTime(stage.name, stage.ms);
 }
 
 std::vector<StageTiming> CommandBatch::stageTimings() const {

@@ -64,6 +64,16 @@ uint32_t Context::memoryType(uint32_t type_bits, vk::MemoryPropertyFlags require
   return static_cast<uint32_t>(fallback);
 }
 
+void Context::addDeviceTime(const std::string& stage, double ms) const {
+  std::lock_guard lock(device_ms_mutex_);
+  device_ms_[stage] += ms;
+}
+
+DeviceWork Context::work() const {
+  std::lock_guard lock(device_ms_mutex_);
+  return {dispatches_.load(), submits_.load(), device_ms_};
+}
+
 std::vector<std::string> Context::takeValidationMessages() {
   std::lock_guard lock(messages_mutex_);
   validation_errors_ = 0;

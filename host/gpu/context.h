@@ -1,6 +1,7 @@
 #pragma once
 // One Vulkan device with one compute queue: what every pass in pipelines/ is built on.
 #include <atomic>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -35,10 +36,12 @@ class Context {
   uint32_t memoryType(uint32_t type_bits, vk::MemoryPropertyFlags required,
                       vk::MemoryPropertyFlags preferred) const;
 
-  // Counted by CommandBatch; atomics, as passes on other threads may share the context.
+  // Counted by CommandBatch; atomics (and a mutex for the times), as passes on other threads
+  // may share the context.
   void countDispatch() const { ++dispatches_; }
   void countSubmit() const { ++submits_; }
-  DeviceWork work() const { return {dispatches_.load(), submits_.load()}; }
+  void addDeviceTime(const std::string& stage, double ms) const;
+  DeviceWork work() const;
 
   bool validationEnabled() const { return validation_; }
   // Validation errors reported since creation (or the last takeValidationMessages()).
@@ -55,6 +58,8 @@ class Context {
   bool validation_ = false;
   std::atomic<std::size_t> validation_errors_ = 0;
   mutable std::atomic<std::uint64_t> dispatches_ = 0, submits_ = 0;
+  mutable std::mutex device_ms_mutex_;
+  mutable std::map<std::string, double> device_ms_;
   std::mutex messages_mutex_;
   std::vector<std::string> messages_;
 

@@ -208,12 +208,19 @@ TEST_F(CliTrack, BenchTrackReportsEveryStageOnBothBackends) {
       // with at least one dispatch; the CPU reference touches no device.
       const auto& work = run.at("device_work_per_frame");
       const double submits = work.at("submits_median"), dispatches = work.at("dispatches_median");
+      // Device time comes from the passes' timestamps, per pipeline stage; none on the CPU.
+      const auto& device = run.at("device_stages");
       if (std::string(backend) == "vulkan") {
         EXPECT_GE(submits, 3) << work;
         EXPECT_GE(dispatches, submits) << work;
+        for (const char* stage : {"hull", "blob_em", "evaluate", "search"}) {
+          ASSERT_TRUE(device.contains(stage)) << device;
+          EXPECT_GT(device.at(stage).at("median_ms").get<double>(), 0) << stage;
+        }
       } else {
         EXPECT_EQ(submits, 0) << work;
         EXPECT_EQ(dispatches, 0) << work;
+        EXPECT_TRUE(device.empty()) << device;
       }
     }
   }
