@@ -4,7 +4,9 @@
 #include <benchmark/benchmark.h>
 
 #include <memory>
+#include <vector>
 
+#include "body/kinematics.h"
 #include "core/gaussian.h"
 #include "gpu/backend.h"
 #include "pipelines/particle_kl/particle_kl.h"
@@ -44,6 +46,73 @@ void BM_ParticleKl_Cpu(benchmark::State& state) { runParticleKl(state, gpu::Back
 void BM_ParticleKl_Vulkan(benchmark::State& state) { runParticleKl(state, gpu::BackendKind::kVulkan); }
 BENCHMARK(BM_ParticleKl_Cpu)->Args({1000, 30})->Args({5000, 30})->Unit(benchmark::kMicrosecond)->UseRealTime();
 BENCHMARK(BM_ParticleKl_Vulkan)->Args({1000, 30})->Args({5000, 30})->Unit(benchmark::kMicrosecond)->UseRealTime();
+
+// The tracker's evaluation of a frame's particles, from their poses: the body model's 17 blobs
+// placed by forward kinematics on the host and uploaded (Placed), or the poses uploaded and the
+// forward kinematics done in the pass (Posed, what the tracker does).
+struct PosedBatch {
+  const body::BodyModel& body = body::BodyModel::builtin();
+  vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
+  std::vector<Eigen::VectorXd> poses;
+  std::unique_ptr<particle_kl::ParticleKl> pass;
+
+  bool open(benchmark::State& state, gpu::BackendKind kind, uint32_t particles) {
+    try {
+      pass = particle_kl::createParticleKl(gpu::Backend::open(kind));
+    } catch (const gpu::Unavailable& e) {
+      state.SkipWithError(e.what());
+      return false;
+    }
+    Rng rng(1);
+    const Eigen::VectorXd rest = body.restPose();
+    for (uint32_t p = 0; p < particles; ++p) {
+      Eigen::VectorXd pose = rest;
+      for (int i = 0; i < pose.size(); ++i) pose[i] += rng.normal(0, 0.1);
+      poses.push_back(pose);
+    }
+    const auto blobs = static_cast<uint32_t>(appearance.size());
+    pass->resize(particles, blobs);
+    std::vector<Blob> observed(blobs);
+    appearance.placeShapes(body::forwardKinematics(body, rest), observed);
+    for (uint32_t b = 0; b < blobs; ++b) pass->observedBlobs()[b] = particle_kl::packObservedBlob(observed[b]);
+    state.SetLabel(pass->name());
+    return true;
+  }
+};
+
+void BM_PlacedParticleKl(benchmark::State& state, gpu::BackendKind kind) {
+  PosedBatch batch;
+  if (!batch.open(state, kind, static_cast<uint32_t>(state.range(0)))) return;
+  std::vector<Blob> shapes(batch.appearance.size());
+  for (auto _ : state) {
+    for (std::size_t p = 0; p < batch.poses.size(); ++p) {
+      batch.appearance.placeShapes(body::forwardKinematics(batch.body, batch.poses[p]), shapes);
+      for (std::size_t b = 0; b < shapes.size(); ++b)
+        batch.pass->modelBlob(static_cast<uint32_t>(p), static_cast<uint32_t>(b)) = particle_kl::packModelBlob(shapes[b]);
+    }
+    benchmark::DoNotOptimize(batch.pass->run().data());
+  }
+  state.SetItemsProcessed(state.iterations() * state.range(0));
+}
+
+void BM_PosedParticleKl(benchmark::State& state, gpu::BackendKind kind) {
+  PosedBatch batch;
+  if (!batch.open(state, kind, static_cast<uint32_t>(state.range(0)))) return;
+  batch.pass->setBody(particle_kl::packBody(batch.body, batch.appearance));
+  for (auto _ : state) {
+    for (std::size_t p = 0; p < batch.poses.size(); ++p) {
+      const std::span<float> slot = batch.pass->pose(static_cast<uint32_t>(p));
+      for (std::size_t i = 0; i < slot.size(); ++i) slot[i] = static_cast<float>(batch.poses[p][static_cast<Eigen::Index>(i)]);
+    }
+    benchmark::DoNotOptimize(batch.pass->runPosed().data());
+  }
+  state.SetItemsProcessed(state.iterations() * state.range(0));
+}
+
+BENCHMARK_CAPTURE(BM_PlacedParticleKl, Cpu, gpu::BackendKind::kCpu)->Arg(1000)->Unit(benchmark::kMicrosecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_PlacedParticleKl, Vulkan, gpu::BackendKind::kVulkan)->Arg(1000)->Arg(4000)->Unit(benchmark::kMicrosecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_PosedParticleKl, Cpu, gpu::BackendKind::kCpu)->Arg(1000)->Unit(benchmark::kMicrosecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_PosedParticleKl, Vulkan, gpu::BackendKind::kVulkan)->Arg(1000)->Arg(4000)->Unit(benchmark::kMicrosecond)->UseRealTime();
 
 }  // namespace
 }  // namespace pirouette

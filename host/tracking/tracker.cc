@@ -177,17 +177,18 @@ void Tracker::evaluate(const std::vector<ColourBlob>& observed, int layer_count,
   for (std::uint32_t b = 0; b < blobs; ++b) {
     evaluator_.observedBlobs()[b] = particle_kl::packObservedBlob({observed[b].shape, observed[b].weight / observed_weight});
   }
+  // The pass does forward kinematics and places the blobs: the body goes in once per frame (the
+  // appearance may have been learned since), the particles as poses.
+  evaluator_.setBody(particle_kl::packBody(subject_, appearance()));
   for (int layer = 0; layer < layer_count; ++layer) {
     parallelFor(count, [&](std::size_t begin, std::size_t end) {
-      std::vector<Blob> shapes(blobs);
       for (std::size_t p = begin; p < end; ++p) {
-        appearance().placeShapes(body::forwardKinematics(subject_, propagator_.pose(particles_[p])), shapes);
-        for (std::uint32_t b = 0; b < blobs; ++b) {
-          evaluator_.modelBlob(static_cast<std::uint32_t>(p), b) = particle_kl::packModelBlob(shapes[b]);
-        }
+        const Eigen::VectorXd pose = propagator_.pose(particles_[p]);
+        const std::span<float> slot = evaluator_.pose(static_cast<std::uint32_t>(p));
+        for (std::size_t i = 0; i < slot.size(); ++i) slot[i] = static_cast<float>(pose[static_cast<Eigen::Index>(i)]);
       }
     });
-    const std::span<const float> divergences = evaluator_.run();
+    const std::span<const float> divergences = evaluator_.runPosed();
     out.evaluations += count;
     const bool last = layer + 1 == layer_count;
     // Annealing layers keep half the particles alive (Deutscher et al.'s α = 0.5).

@@ -68,6 +68,10 @@ class AppearanceModel {
   std::vector<body::ModelPoint> centres() const;
   // Spatial part only, into `out` (size() entries): the particle evaluation's inner loop.
   void placeShapes(const std::vector<body::SegmentFrame>& frames, std::span<Blob> out) const;
+  // Blob i's mean and covariance in its segment's frame (from the joint), which placing moves
+  // into the world: μ = joint + R·localMean, Σ = R·localCov·Rᵀ.
+  const Eigen::Vector3d& localMean(std::size_t i) const { return local_mean_.at(i); }
+  const Eigen::Matrix3d& localCov(std::size_t i) const { return local_cov_.at(i); }
 
   // One learning step from blob fits at known poses: `fits[f][i]` is model blob i fitted in
   // the frame whose segment frames are `frames[f]`. Returns the number of blobs split plus

@@ -3,6 +3,9 @@
 #include <algorithm>
 #include <cmath>
 
+#include <Eigen/Cholesky>
+#include <fmt/format.h>
+
 #include "core/error.h"
 #include "pipelines/particle_kl/particle_kl_cpu.h"
 #include "pipelines/particle_kl/particle_kl_vulkan.h"
@@ -41,10 +44,59 @@ Blob unpackModelBlob(const ModelBlob& packed) {
   return blob;
 }
 
-void copyInputs(ParticleKl& from, ParticleKl& to) {
+void copyInputs(ParticleKl& from, ParticleKl& to, const PosedBody* body) {
   to.resize(from.particleCount(), from.blobCount());
   std::copy(from.modelBlobs().begin(), from.modelBlobs().end(), to.modelBlobs().begin());
   std::copy(from.observedBlobs().begin(), from.observedBlobs().end(), to.observedBlobs().begin());
+  if (!body) return;
+  to.setBody(*body);
+  std::copy(from.poses().begin(), from.poses().end(), to.poses().begin());
+}
+
+PosedBody packBody(const body::BodyModel& body, const vision::AppearanceModel& appearance) {
+  const auto& segments = body.segments();
+  if (segments.size() > PARTICLE_KL_MAX_SEGMENTS)
+    throw Error(fmt::format("the body has {} segments; the posed batch holds {}", segments.size(), PARTICLE_KL_MAX_SEGMENTS));
+  PosedBody packed;
+  packed.pose_size = static_cast<uint32_t>(body.poseSize());
+  for (std::size_t s = 0; s < segments.size(); ++s) {
+    const body::Segment& segment = segments[s];
+    if (segment.parent >= static_cast<int>(s)) throw Error(fmt::format("segment '{}' comes before its parent", segment.name));
+    if (segment.dofs.size() > 2) throw Error(fmt::format("segment '{}' has {} DOFs; the posed batch takes 2", segment.name, segment.dofs.size()));
+    KinematicSegment k{};
+    k.links = {segment.parent < 0 ? PARTICLE_KL_ROOT : static_cast<uint32_t>(segment.parent),
+               static_cast<uint32_t>(segment.dofs.size()), 0, 0};
+    k.joint_offset = vec4Of(segment.joint_offset, 0.0);
+    vec4* axes[2] = {&k.axis0, &k.axis1};
+    uint32_t* entries[2] = {&k.links.z, &k.links.w};
+    for (std::size_t d = 0; d < segment.dofs.size(); ++d) {
+      *axes[d] = vec4Of(body.dofs()[segment.dofs[d]].axis.normalized(), 0.0);
+      *entries[d] = static_cast<uint32_t>(body::kRootDofs + segment.dofs[d]);
+    }
+    packed.segments.push_back(k);
+  }
+  for (std::size_t i = 0; i < appearance.size(); ++i) {
+    const Eigen::LLT<Eigen::Matrix3d> llt(appearance.localCov(i));
+    if (llt.info() != Eigen::Success) throw Error(fmt::format("model blob {}: its covariance is not SPD", i));
+    const Eigen::Matrix3d factor = llt.matrixL();
+    const double log_det = 2.0 * factor.diagonal().array().log().sum();
+    packed.blobs.push_back({vec4Of(appearance.localMean(i), appearance.blobs()[i].weight), diagonalOf(factor, log_det),
+                            lowerOf(factor), {static_cast<uint32_t>(appearance.blobs()[i].segment), 0, 0, 0}});
+  }
+  return packed;
+}
+
+void ParticleKl::setBody(const PosedBody& body) {
+  if (body.blobs.size() != blobs_)
+    throw Error(fmt::format("the posed body has {} blobs; the batch was sized for {}", body.blobs.size(), blobs_));
+  const auto segment_count = static_cast<uint32_t>(body.segments.size());
+  if (segment_count != segment_count_ || body.pose_size != pose_size_) {
+    segment_count_ = segment_count;
+    pose_size_ = body.pose_size;
+    allocateBody();
+  }
+  std::copy(body.segments.begin(), body.segments.end(), segments().begin());
+  std::copy(body.blobs.begin(), body.blobs.end(), segmentBlobs().begin());
 }
 
 double maxRelativeDifference(std::span<const float> expected, std::span<const float> actual) {

@@ -11,12 +11,24 @@
 #include <string>
 #include <vector>
 
+#include "body/body_model.h"
 #include "core/gaussian.h"
 #include "core/timer.h"
 #include "gpu/backend.h"
 #include "pipelines/particle_kl/particle_kl_layout.h"
+#include "vision/appearance.h"
 
 namespace pirouette::particle_kl {
+
+// The body and its model blobs as the posed batch takes them (particle_kl_layout.h).
+struct PosedBody {
+  std::vector<KinematicSegment> segments;
+  std::vector<SegmentBlob> blobs;
+  uint32_t pose_size = 0;
+};
+// Throws Error for more than PARTICLE_KL_MAX_SEGMENTS segments, a segment listed before its
+// parent, or a blob covariance that is not SPD.
+PosedBody packBody(const body::BodyModel& body, const vision::AppearanceModel& appearance);
 
 // Throws Error for a negative weight or a covariance that is not SPD.
 ModelBlob packModelBlob(const Blob& blob);
@@ -28,7 +40,8 @@ class ParticleKl {
  public:
   virtual ~ParticleKl() = default;
 
-  // (Re)allocates for `particles` × `blobs`. The only place the pass allocates.
+  // (Re)allocates for `particles` × `blobs` and forgets the posed batch's body. With setBody()
+  // the only places the pass allocates.
   virtual void resize(uint32_t particles, uint32_t blobs) = 0;
   uint32_t particleCount() const { return particles_; }
   uint32_t blobCount() const { return blobs_; }
@@ -45,19 +58,37 @@ class ParticleKl {
   // resize() or run().
   virtual std::span<const float> run() = 0;
 
+  // The posed batch (forward kinematics in the pass, the tracker's path): the body once, or
+  // whenever it changes (blobCount() blobs; cheap when its sizes stay), then per batch one
+  // pose per particle into poses(), particle-major, and runPosed() instead of run().
+  void setBody(const PosedBody& body);
+  uint32_t poseSize() const { return pose_size_; }
+  uint32_t segmentCount() const { return segment_count_; }
+  virtual std::span<float> poses() = 0;  // particleCount() × poseSize()
+  std::span<float> pose(uint32_t particle) { return poses().subspan(std::size_t{particle} * pose_size_, pose_size_); }
+  virtual std::span<const float> runPosed() = 0;
+
   virtual std::string name() const = 0;
   // Per-stage times of the last run(): device timestamps on Vulkan, wall clock on the CPU.
   virtual std::vector<StageTiming> timings() const = 0;
 
  protected:
+  // For particles_, blobs_, segment_count_ and pose_size_: the posed batch's inputs.
+  virtual void allocateBody() = 0;
+  virtual std::span<KinematicSegment> segments() = 0;
+  virtual std::span<SegmentBlob> segmentBlobs() = 0;
+
   uint32_t particles_ = 0;
   uint32_t blobs_ = 0;
+  uint32_t segment_count_ = 0;
+  uint32_t pose_size_ = 0;
 };
 
 std::unique_ptr<ParticleKl> createParticleKl(const gpu::Backend& backend);
 
-// Resizes `to` like `from` and copies its inputs, so two backends evaluate the same batch.
-void copyInputs(ParticleKl& from, ParticleKl& to);
+// Resizes `to` like `from` and copies its inputs, so two backends evaluate the same batch
+// (the posed batch's too, when `from` has a body: give it as `body`).
+void copyInputs(ParticleKl& from, ParticleKl& to, const PosedBody* body = nullptr);
 // max |actual − expected| / max(1, |expected|): how far a backend strays from the reference.
 double maxRelativeDifference(std::span<const float> expected, std::span<const float> actual);
 

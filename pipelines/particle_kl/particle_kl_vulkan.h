@@ -10,7 +10,8 @@
 
 namespace pirouette::particle_kl {
 
-// shaders/particle_kl.comp: one invocation per particle, one dispatch per batch.
+// shaders/particle_kl.comp (placed blobs) and shaders/particle_pose_kl.comp (poses): one
+// invocation per particle, one dispatch per batch.
 class ParticleKlVulkan final : public ParticleKl {
  public:
   // Creates the pipeline and runs it once, so the driver's shader compilation (lavapipe
@@ -21,6 +22,8 @@ class ParticleKlVulkan final : public ParticleKl {
   std::span<ModelBlob> modelBlobs() override;
   std::span<ObservedBlob> observedBlobs() override;
   std::span<const float> run() override;
+  std::span<float> poses() override;
+  std::span<const float> runPosed() override;
   std::string name() const override { return "vulkan"; }
   std::vector<StageTiming> timings() const override { return batch_.stageTimings(); }
 
@@ -30,11 +33,21 @@ class ParticleKlVulkan final : public ParticleKl {
     gpu::Buffer observed;
     gpu::Buffer divergence;
   };
+  struct BodyBuffers {
+    gpu::Buffer poses;
+    gpu::Buffer segments;
+    gpu::Buffer blobs;
+  };
+  void allocateBody() override;
+  std::span<KinematicSegment> segments() override;
+  std::span<SegmentBlob> segmentBlobs() override;
+  std::span<const float> dispatch(const gpu::ComputePipeline& pipeline);
 
   std::shared_ptr<const gpu::Context> context_;  // outlives the members below
-  gpu::ComputePipeline pipeline_;
+  gpu::ComputePipeline pipeline_, posed_pipeline_;
   gpu::CommandBatch batch_;
   std::optional<Buffers> buffers_;
+  std::optional<BodyBuffers> body_;
 };
 
 }  // namespace pirouette::particle_kl
