@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include "body/kinematics.h"
 #include "core/error.h"
 #include "core/parallel.h"
 
@@ -38,8 +39,7 @@ double referencePosedDivergence(std::span<const float> pose, std::span<const Kin
     const KinematicSegment& segment = segments[s];
     const Eigen::Vector3d offset = vector3(segment.joint_offset);
     if (segment.links.x == PARTICLE_KL_ROOT) {
-      rotation[s] = axisRotation(Eigen::Vector3d::UnitZ(), pose[3]) * axisRotation(Eigen::Vector3d::UnitX(), pose[4]) *
-                    axisRotation(Eigen::Vector3d::UnitY(), pose[5]);
+      rotation[s] = body::rootRotation(pose[3], pose[4], pose[5]);
       joint[s] = Eigen::Vector3d(pose[0], pose[1], pose[2]) + offset;
     } else {
       rotation[s] = rotation[segment.links.x];
@@ -93,10 +93,6 @@ std::span<const float> ParticleKlCpu::run() {
   timings_ = {{"particle_kl", watch.seconds() * 1e3}};
   return divergence_;
 }
-
-}  // namespace pirouette::particle_kl
-
-namespace pirouette::particle_kl {
 
 void ParticleKlCpu::allocateBody() {
   poses_.assign(std::size_t{particles_} * pose_size_, 0.0f);
