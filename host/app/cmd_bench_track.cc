@@ -26,7 +26,7 @@ namespace {
 
 struct BenchTrackCli {
   std::string sequence, model, frames = "0:20", particles = "250,1000,4000";
-  double follow = 0;
+  double follow = TrackSessionOptions().follow;
   int em_block = tracking::ObserverOptions().fit_block;
   bool json = false;
 };

@@ -34,7 +34,7 @@ struct TrackCli {
   std::string filter = "vlmm";
   int particles = 0;  // 0: the filter's default
   double voxel = 0.02;
-  double follow = 0;
+  double follow = TrackSessionOptions().follow;
   int em_iterations = tracking::ObserverOptions().em_iterations;
   int em_block = tracking::ObserverOptions().fit_block;
   bool refine = tracking::TrackerOptions().refine_estimate;

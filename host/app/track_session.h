@@ -30,7 +30,10 @@ struct TrackSessionOptions {
   std::string sequence, model;
   std::string appearance;  // a saved appearance model; empty: learn one from the first frames
   std::string foreground = "auto";
-  double follow = 0;  // m: carve a box this wide around the subject (carve::Observation::follow); 0: the whole volume
+  // m: carve a box this wide around the subject (carve::Observation::follow); 0: the whole
+  // volume. Measured on CMU 60_12, 135_04, 94_13 (VLMM, seed 1, 150 frames): the same results to
+  // the digit as the whole volume, at 7.9 / 4.1 / 4.1 fps instead of 7.0 / 3.7 / 4.0.
+  double follow = 2.4;
   tracking::TrackerOptions tracker;
 };
 
