@@ -1,5 +1,7 @@
 #include "pipelines/particle_kl/random_batch.h"
 
+#include "body/kinematics.h"
+
 namespace pirouette::particle_kl {
 
 std::vector<Blob> randomBodyMixture(Rng& rng, uint32_t blobs) {
@@ -31,6 +33,25 @@ std::vector<double> fillPerturbedBatch(ParticleKl& pass, Rng& rng, double spread
     }
   }
   return noise;
+}
+
+PosedBody fillPerturbedPoses(ParticleKl& pass, Rng& rng, uint32_t particles, double spread) {
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
+  const auto blobs = static_cast<uint32_t>(appearance.size());
+  pass.resize(particles, blobs);
+  const Eigen::VectorXd rest = body.restPose();
+  std::vector<Blob> observed(blobs);
+  appearance.placeShapes(body::forwardKinematics(body, rest), observed);
+  for (uint32_t b = 0; b < blobs; ++b) pass.observedBlobs()[b] = packObservedBlob(observed[b]);
+  PosedBody packed = packBody(body, appearance);
+  pass.setBody(packed);
+  for (uint32_t p = 0; p < particles; ++p) {
+    const double noise = particles > 1 ? spread * p / (particles - 1) : 0.0;
+    const std::span<float> pose = pass.pose(p);
+    for (std::size_t i = 0; i < pose.size(); ++i) pose[i] = static_cast<float>(rest[static_cast<Eigen::Index>(i)] + rng.normal(0, noise));
+  }
+  return packed;
 }
 
 }  // namespace pirouette::particle_kl

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "body/body_model.h"
 #include "support/run_cli.h"
 
 namespace pirouette {
@@ -48,6 +49,16 @@ TEST(Cli, BenchKlJsonHasBothBackends) {
   EXPECT_EQ(report["particles"], 1000);
   EXPECT_EQ(report["blobs"], 30);
   EXPECT_GT(report["cpu"]["particles_per_s"].get<double>(), 0.0);
+  EXPECT_GT(report["vulkan"]["particles_per_s"].get<double>(), 0.0);
+  EXPECT_LT(report["vulkan"]["max_relative_difference_vs_cpu"].get<double>(), 1e-4);
+}
+
+TEST(Cli, BenchKlPosedTimesTheTrackersBatch) {
+  const auto result = runCli("bench kl --posed --json --seconds 0.05 --particles 500");
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  const auto report = nlohmann::json::parse(result.out);
+  EXPECT_EQ(report["batch"], "posed");
+  EXPECT_EQ(report["blobs"], body::BodyModel::builtin().blobs().size());
   EXPECT_GT(report["vulkan"]["particles_per_s"].get<double>(), 0.0);
   EXPECT_LT(report["vulkan"]["max_relative_difference_vs_cpu"].get<double>(), 1e-4);
 }
