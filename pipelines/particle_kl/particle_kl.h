@@ -1,10 +1,14 @@
 #pragma once
 // The particle_kl pass: D_KL(F‖G) of paper eq. 6 for a batch of particles, each with B model
-// blobs, against one observed mixture of B blobs with fixed correspondences f_i ↔ g_i.
+// blobs, against one observed mixture of B blobs with fixed correspondences f_i ↔ g_i. Two
+// batches: the placed one takes every particle's blobs in the world (run()); the posed one, the
+// tracker's, takes every particle's pose and the body, and places the blobs itself by forward
+// kinematics (setBody(), poses(), runPosed()).
 //
 // Two implementations behind one interface: ParticleKlCpu (the reference, Eigen, double) and
-// ParticleKlVulkan (shaders/particle_kl.comp). Inputs are written in place into the pass's own
-// buffers (persistently mapped on Vulkan), so a frame costs no allocation and no copy.
+// ParticleKlVulkan (shaders/particle_kl.comp, shaders/particle_pose_kl.comp). Inputs are written
+// in place into the pass's own buffers (persistently mapped on Vulkan), so a frame costs no
+// allocation and no copy.
 #include <cstdint>
 #include <memory>
 #include <span>
