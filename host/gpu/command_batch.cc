@@ -105,10 +105,11 @@ void CommandBatch::submitAndWait() {
   const auto result = context_.device().waitForFences(*fence_, VK_TRUE, std::numeric_limits<uint64_t>::max());
   if (result != vk::Result::eSuccess) throw Error("vulkan: waiting for the fence failed: " + vk::to_string(result));
   context_.device().resetFences(*fence_);
-  for (const StageTiming& stage : stageTimings()) context_.addDeviceTime(stage.name, stage.ms);
+  timings_ = readTimings();
+  for (const StageTiming& stage : timings_) context_.addDeviceTime(stage.name, stage.ms);
 }
 
-std::vector<StageTiming> CommandBatch::stageTimings() const {
+std::vector<StageTiming> CommandBatch::readTimings() const {
   std::vector<StageTiming> timings;
   if (!queries_ || stage_names_.empty()) return timings;
   const auto count = static_cast<uint32_t>(2 * stage_names_.size());

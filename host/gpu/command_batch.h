@@ -32,7 +32,7 @@ class CommandBatch {
   void submitAndWait();
 
   // Device time per stage of the last submission (empty without timestamp support).
-  std::vector<StageTiming> stageTimings() const;
+  const std::vector<StageTiming>& stageTimings() const { return timings_; }
 
   template <typename T>
   static std::span<const std::byte> bytesOf(const T& value) {
@@ -41,6 +41,7 @@ class CommandBatch {
 
  private:
   void bind(const ComputePipeline& pipeline, std::span<const std::byte> push_constants);
+  std::vector<StageTiming> readTimings() const;  // from the query pool, after the fence
 
   const Context& context_;
   vk::raii::CommandPool pool_;
@@ -51,6 +52,7 @@ class CommandBatch {
   std::vector<std::string> stage_names_;
   bool stage_open_ = false;
   bool recording_ = false;
+  std::vector<StageTiming> timings_;  // of the last submission
 };
 
 }  // namespace pirouette::gpu
