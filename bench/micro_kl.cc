@@ -47,9 +47,9 @@ void BM_ParticleKl_Vulkan(benchmark::State& state) { runParticleKl(state, gpu::B
 BENCHMARK(BM_ParticleKl_Cpu)->Args({1000, 30})->Args({5000, 30})->Unit(benchmark::kMicrosecond)->UseRealTime();
 BENCHMARK(BM_ParticleKl_Vulkan)->Args({1000, 30})->Args({5000, 30})->Unit(benchmark::kMicrosecond)->UseRealTime();
 
-// The tracker's evaluation of a frame's particles, from their poses: the body model's 17 blobs
-// placed by forward kinematics on the host and uploaded (Placed), or the poses uploaded and the
-// forward kinematics done in the pass (Posed, what the tracker does).
+// The tracker's evaluation of a frame's particles, from their poses (fillPerturbedPoses: the
+// built-in body's 17 blobs): placed by forward kinematics on the host and uploaded (Placed), or
+// the poses uploaded and the forward kinematics done in the pass (Posed, what the tracker does).
 struct PosedBatch {
   const body::BodyModel& body = body::BodyModel::builtin();
   vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
@@ -64,17 +64,11 @@ struct PosedBatch {
       return false;
     }
     Rng rng(1);
-    const Eigen::VectorXd rest = body.restPose();
+    particle_kl::fillPerturbedPoses(*pass, rng, particles);
     for (uint32_t p = 0; p < particles; ++p) {
-      Eigen::VectorXd pose = rest;
-      for (int i = 0; i < pose.size(); ++i) pose[i] += rng.normal(0, 0.1);
-      poses.push_back(pose);
+      const std::span<const float> pose = pass->pose(p);
+      poses.push_back(Eigen::Map<const Eigen::VectorXf>(pose.data(), static_cast<Eigen::Index>(pose.size())).cast<double>());
     }
-    const auto blobs = static_cast<uint32_t>(appearance.size());
-    pass->resize(particles, blobs);
-    std::vector<Blob> observed(blobs);
-    appearance.placeShapes(body::forwardKinematics(body, rest), observed);
-    for (uint32_t b = 0; b < blobs; ++b) pass->observedBlobs()[b] = particle_kl::packObservedBlob(observed[b]);
     state.SetLabel(pass->name());
     return true;
   }
@@ -98,7 +92,6 @@ void BM_PlacedParticleKl(benchmark::State& state, gpu::BackendKind kind) {
 void BM_PosedParticleKl(benchmark::State& state, gpu::BackendKind kind) {
   PosedBatch batch;
   if (!batch.open(state, kind, static_cast<uint32_t>(state.range(0)))) return;
-  batch.pass->setBody(particle_kl::packBody(batch.body, batch.appearance));
   for (auto _ : state) {
     for (std::size_t p = 0; p < batch.poses.size(); ++p) {
       const std::span<float> slot = batch.pass->pose(static_cast<uint32_t>(p));
