@@ -27,6 +27,7 @@ namespace {
 struct CompareCli {
   std::string sequence, model, output, frames, foreground = "auto";
   double voxel = 0.02;
+  double follow = TrackSessionOptions().follow;
   int seeds = 1;
   bool force = false;
 };
@@ -93,6 +94,7 @@ void runCompare(const GlobalOptions& global, const CompareCli& cli) {
     options.sequence = cli.sequence;
     options.model = cli.model;
     options.foreground = cli.foreground;
+    options.follow = cli.follow;
     options.tracker.filter = tracking::parseFilterKind(filter);
     options.tracker.particles = defaultParticles(options.tracker.filter);
     options.tracker.observation.voxel = cli.voxel;
@@ -153,6 +155,9 @@ void addCompareCommand(CLI::App& app, const GlobalOptions& global) {
   compare->add_option("-o,--output", cli->output, "Output folder (one subfolder per filter, compare.md/.json/.svg/.png)")->required();
   compare->add_option("--frames", cli->frames, "A:B compares on frames A..B-1; A: to the end");
   compare->add_option("--voxel", cli->voxel, "Visual hull voxel size (m)")->capture_default_str();
+  compare->add_option("--follow", cli->follow, "Carve a box this wide (m) around the subject (0: the whole capture volume)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   compare->add_option("--foreground", cli->foreground, "auto | silhouettes | background")->capture_default_str();
   compare->add_option("--seeds", cli->seeds, "Runs per filter, seeds --seed, --seed + 1, ...: the table gives their means and ranges")
       ->check(CLI::Range(1, 100))

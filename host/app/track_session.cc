@@ -92,6 +92,7 @@ TrackSession::TrackSession(const GlobalOptions& global, const TrackSessionOption
                      {"appearance", options.appearance.empty() ? "learned" : options.appearance},
                      {"particles", options.tracker.particles},
                      {"voxel_m", options.tracker.observation.voxel},
+                     {"follow_m", options.follow},
                      {"foreground", observation_.foreground},
                      {"seed", options.tracker.seed},
                      {"backend", backend_.describe()}};

@@ -86,9 +86,27 @@ PosedBody packBody(const body::BodyModel& body, const vision::AppearanceModel& a
   return packed;
 }
 
+// What the shader indexes with: every parent, pose entry and blob segment in range.
+void checkBody(const PosedBody& body) {
+  if (body.segments.empty() || body.segments.size() > PARTICLE_KL_MAX_SEGMENTS)
+    throw Error(fmt::format("the posed body has {} segments (1 to {})", body.segments.size(), PARTICLE_KL_MAX_SEGMENTS));
+  if (body.pose_size < body::kRootDofs) throw Error(fmt::format("the posed body's poses have {} entries (at least 6)", body.pose_size));
+  for (std::size_t s = 0; s < body.segments.size(); ++s) {
+    const uvec4& links = body.segments[s].links;
+    if (links.x != PARTICLE_KL_ROOT && links.x >= s) throw Error(fmt::format("posed body segment {}: its parent comes after it", s));
+    if (links.y > 2 || (links.y > 0 && links.z >= body.pose_size) || (links.y > 1 && links.w >= body.pose_size))
+      throw Error(fmt::format("posed body segment {}: DOFs outside the pose", s));
+  }
+  for (std::size_t b = 0; b < body.blobs.size(); ++b) {
+    if (body.blobs[b].segment.x >= body.segments.size()) throw Error(fmt::format("posed body blob {}: no such segment", b));
+    if (!(body.blobs[b].mean_weight.w >= 0.0f)) throw Error(fmt::format("posed body blob {}: weight must be ≥ 0", b));
+  }
+}
+
 void ParticleKl::setBody(const PosedBody& body) {
   if (body.blobs.size() != blobs_)
     throw Error(fmt::format("the posed body has {} blobs; the batch was sized for {}", body.blobs.size(), blobs_));
+  checkBody(body);
   const auto segment_count = static_cast<uint32_t>(body.segments.size());
   if (segment_count != segment_count_ || body.pose_size != pose_size_) {
     segment_count_ = segment_count;

@@ -64,7 +64,8 @@ class ParticleKl {
 
   // The posed batch (forward kinematics in the pass, the tracker's path): the body once, or
   // whenever it changes (blobCount() blobs; cheap when its sizes stay), then per batch one
-  // pose per particle into poses(), particle-major, and runPosed() instead of run().
+  // pose per particle into poses(), particle-major, and runPosed() instead of run(). Throws
+  // Error for a body whose parents, pose entries or blob segments are out of range.
   void setBody(const PosedBody& body);
   uint32_t poseSize() const { return pose_size_; }
   uint32_t segmentCount() const { return segment_count_; }

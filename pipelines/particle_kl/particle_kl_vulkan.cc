@@ -26,6 +26,7 @@ ParticleKlVulkan::ParticleKlVulkan(std::shared_ptr<const gpu::Context> context)
   body.blobs.push_back({{0, 0, 0, 1}, {1, 1, 1, 0}, {}, {}});
   body.pose_size = 6;
   setBody(body);
+  std::fill(poses().begin(), poses().end(), 0.0f);
   runPosed();
 }
 

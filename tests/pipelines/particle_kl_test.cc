@@ -1,6 +1,7 @@
 #include "pipelines/particle_kl/particle_kl.h"
 
 #include <algorithm>
+#include <functional>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -174,7 +175,7 @@ TEST(ParticleKlBatch, DivergenceIsZeroUnperturbedAndGrowsWithThePerturbation) {
 // The observed mixture is the body's blobs at a random pose (anywhere in the capture volume, any
 // heading, pitch and roll up to ±0.6 rad, every joint anywhere in its bounds), moved ~2 cm and
 // reshaped; the particles are that pose with noise from none (D_KL ~1, where its terms cancel
-// most) to ±0.5 rad on every angle and ±0.5 m, up to D_KL in the thousands.
+// most) to ±0.5 rad on every angle and ±0.5 m (D_KL ≈ 100).
 struct PosedProblem {
   std::vector<Eigen::VectorXd> poses;
   std::vector<Blob> observed;
@@ -267,6 +268,15 @@ TEST(ParticleKlPosed, ABodyMustMatchTheBatch) {
   EXPECT_THROW(pass.setBody(packed), Error);
   EXPECT_THROW(pass.runPosed(), Error);
   pass.resize(10, static_cast<uint32_t>(packed.blobs.size()));
+  for (const auto& broken : {std::function<void(PosedBody&)>([](PosedBody& b) { b.segments[3].links.x = 7; }),
+                             std::function<void(PosedBody&)>([](PosedBody& b) { b.segments[3].links.y = 1, b.segments[3].links.z = b.pose_size; }),
+                             std::function<void(PosedBody&)>([](PosedBody& b) { b.blobs[0].segment.x = 99; }),
+                             std::function<void(PosedBody&)>([](PosedBody& b) { b.blobs[0].mean_weight.w = -1; }),
+                             std::function<void(PosedBody&)>([](PosedBody& b) { b.pose_size = 3; })}) {
+    PosedBody bad = packed;
+    broken(bad);
+    EXPECT_THROW(pass.setBody(bad), Error);
+  }
   pass.setBody(packed);
   EXPECT_EQ(pass.poses().size(), 10u * body.poseSize());
   EXPECT_EQ(pass.segmentCount(), body.segments().size());
