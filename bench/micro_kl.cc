@@ -93,10 +93,7 @@ void BM_PosedParticleKl(benchmark::State& state, gpu::BackendKind kind) {
   PosedBatch batch;
   if (!batch.open(state, kind, static_cast<uint32_t>(state.range(0)))) return;
   for (auto _ : state) {
-    for (std::size_t p = 0; p < batch.poses.size(); ++p) {
-      const std::span<float> slot = batch.pass->pose(static_cast<uint32_t>(p));
-      for (std::size_t i = 0; i < slot.size(); ++i) slot[i] = static_cast<float>(batch.poses[p][static_cast<Eigen::Index>(i)]);
-    }
+    for (std::size_t p = 0; p < batch.poses.size(); ++p) batch.pass->setPose(static_cast<uint32_t>(p), batch.poses[p]);
     benchmark::DoNotOptimize(batch.pass->runPosed().data());
   }
   state.SetItemsProcessed(state.iterations() * state.range(0));

@@ -183,9 +183,7 @@ void Tracker::evaluate(const std::vector<ColourBlob>& observed, int layer_count,
   for (int layer = 0; layer < layer_count; ++layer) {
     parallelFor(count, [&](std::size_t begin, std::size_t end) {
       for (std::size_t p = begin; p < end; ++p) {
-        const Eigen::VectorXd pose = propagator_.pose(particles_[p]);
-        const std::span<float> slot = evaluator_.pose(static_cast<std::uint32_t>(p));
-        for (std::size_t i = 0; i < slot.size(); ++i) slot[i] = static_cast<float>(pose[static_cast<Eigen::Index>(i)]);
+        evaluator_.setPose(static_cast<std::uint32_t>(p), propagator_.pose(particles_[p]));
       }
     });
     const std::span<const float> divergences = evaluator_.runPosed();

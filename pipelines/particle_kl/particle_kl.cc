@@ -20,6 +20,23 @@ vec4 diagonalOf(const Eigen::Matrix3d& m, double w) { return vec4Of(m.diagonal()
 vec4 upperOf(const Eigen::Matrix3d& m) { return vec4Of(Eigen::Vector3d(m(0, 1), m(0, 2), m(1, 2)), 0.0); }
 vec4 lowerOf(const Eigen::Matrix3d& m) { return vec4Of(Eigen::Vector3d(m(1, 0), m(2, 0), m(2, 1)), 0.0); }
 
+// What the shader indexes with: every parent, pose entry and blob segment in range.
+void checkBody(const PosedBody& body) {
+  if (body.segments.empty() || body.segments.size() > PARTICLE_KL_MAX_SEGMENTS)
+    throw Error(fmt::format("the posed body has {} segments (1 to {})", body.segments.size(), PARTICLE_KL_MAX_SEGMENTS));
+  if (body.pose_size < body::kRootDofs) throw Error(fmt::format("the posed body's poses have {} entries (at least 6)", body.pose_size));
+  for (std::size_t s = 0; s < body.segments.size(); ++s) {
+    const uvec4& links = body.segments[s].links;
+    if (links.x != PARTICLE_KL_ROOT && links.x >= s) throw Error(fmt::format("posed body segment {}: its parent comes after it", s));
+    if (links.y > 2 || (links.y > 0 && links.z >= body.pose_size) || (links.y > 1 && links.w >= body.pose_size))
+      throw Error(fmt::format("posed body segment {}: DOFs outside the pose", s));
+  }
+  for (std::size_t b = 0; b < body.blobs.size(); ++b) {
+    if (body.blobs[b].segment.x >= body.segments.size()) throw Error(fmt::format("posed body blob {}: no such segment", b));
+    if (!(body.blobs[b].mean_weight.w >= 0.0f)) throw Error(fmt::format("posed body blob {}: weight must be ≥ 0", b));
+  }
+}
+
 }  // namespace
 
 ModelBlob packModelBlob(const Blob& blob) {
@@ -55,13 +72,10 @@ void copyInputs(ParticleKl& from, ParticleKl& to, const PosedBody* body) {
 
 PosedBody packBody(const body::BodyModel& body, const vision::AppearanceModel& appearance) {
   const auto& segments = body.segments();
-  if (segments.size() > PARTICLE_KL_MAX_SEGMENTS)
-    throw Error(fmt::format("the body has {} segments; the posed batch holds {}", segments.size(), PARTICLE_KL_MAX_SEGMENTS));
   PosedBody packed;
   packed.pose_size = static_cast<uint32_t>(body.poseSize());
   for (std::size_t s = 0; s < segments.size(); ++s) {
     const body::Segment& segment = segments[s];
-    if (segment.parent >= static_cast<int>(s)) throw Error(fmt::format("segment '{}' comes before its parent", segment.name));
     if (segment.dofs.size() > 2) throw Error(fmt::format("segment '{}' has {} DOFs; the posed batch takes 2", segment.name, segment.dofs.size()));
     KinematicSegment k{};
     k.links = {segment.parent < 0 ? PARTICLE_KL_ROOT : static_cast<uint32_t>(segment.parent),
@@ -83,24 +97,15 @@ PosedBody packBody(const body::BodyModel& body, const vision::AppearanceModel& a
     packed.blobs.push_back({vec4Of(appearance.localMean(i), appearance.blobs()[i].weight), diagonalOf(factor, log_det),
                             lowerOf(factor), {static_cast<uint32_t>(appearance.blobs()[i].segment), 0, 0, 0}});
   }
+  checkBody(packed);
   return packed;
 }
 
-// What the shader indexes with: every parent, pose entry and blob segment in range.
-void checkBody(const PosedBody& body) {
-  if (body.segments.empty() || body.segments.size() > PARTICLE_KL_MAX_SEGMENTS)
-    throw Error(fmt::format("the posed body has {} segments (1 to {})", body.segments.size(), PARTICLE_KL_MAX_SEGMENTS));
-  if (body.pose_size < body::kRootDofs) throw Error(fmt::format("the posed body's poses have {} entries (at least 6)", body.pose_size));
-  for (std::size_t s = 0; s < body.segments.size(); ++s) {
-    const uvec4& links = body.segments[s].links;
-    if (links.x != PARTICLE_KL_ROOT && links.x >= s) throw Error(fmt::format("posed body segment {}: its parent comes after it", s));
-    if (links.y > 2 || (links.y > 0 && links.z >= body.pose_size) || (links.y > 1 && links.w >= body.pose_size))
-      throw Error(fmt::format("posed body segment {}: DOFs outside the pose", s));
-  }
-  for (std::size_t b = 0; b < body.blobs.size(); ++b) {
-    if (body.blobs[b].segment.x >= body.segments.size()) throw Error(fmt::format("posed body blob {}: no such segment", b));
-    if (!(body.blobs[b].mean_weight.w >= 0.0f)) throw Error(fmt::format("posed body blob {}: weight must be ≥ 0", b));
-  }
+void ParticleKl::setPose(uint32_t particle, const Eigen::VectorXd& pose) {
+  if (pose.size() != static_cast<Eigen::Index>(pose_size_))
+    throw Error(fmt::format("a pose of {} entries; the posed body takes {}", pose.size(), pose_size_));
+  const std::span<float> slot = this->pose(particle);
+  for (std::size_t i = 0; i < slot.size(); ++i) slot[i] = static_cast<float>(pose[static_cast<Eigen::Index>(i)]);
 }
 
 void ParticleKl::setBody(const PosedBody& body) {

@@ -30,8 +30,8 @@ struct PosedBody {
   std::vector<SegmentBlob> blobs;
   uint32_t pose_size = 0;
 };
-// Throws Error for more than PARTICLE_KL_MAX_SEGMENTS segments, a segment listed before its
-// parent, or a blob covariance that is not SPD.
+// Throws Error for more than PARTICLE_KL_MAX_SEGMENTS segments, a segment with more than 2
+// DOFs or listed before its parent, or a blob covariance that is not SPD.
 PosedBody packBody(const body::BodyModel& body, const vision::AppearanceModel& appearance);
 
 // Throws Error for a negative weight or a covariance that is not SPD.
@@ -71,6 +71,9 @@ class ParticleKl {
   uint32_t segmentCount() const { return segment_count_; }
   virtual std::span<float> poses() = 0;  // particleCount() × poseSize()
   std::span<float> pose(uint32_t particle) { return poses().subspan(std::size_t{particle} * pose_size_, pose_size_); }
+  // Writes one particle's pose (poseSize() entries, rounded to float). Throws Error for a pose
+  // of another size.
+  void setPose(uint32_t particle, const Eigen::VectorXd& pose);
   virtual std::span<const float> runPosed() = 0;
 
   virtual std::string name() const = 0;

@@ -9,23 +9,21 @@
 namespace pirouette::particle_kl {
 namespace {
 
-WhitenedGaussian3 unpackObserved(const ObservedBlob& packed) {
-  WhitenedGaussian3 g;
-  g.mean = {packed.mean_log_weight.x, packed.mean_log_weight.y, packed.mean_log_weight.z};
-  const auto& d = packed.whitening_diag;
-  const auto& o = packed.whitening_off;
-  g.whitening << d.x, 0, 0, o.x, d.y, 0, o.y, o.z, d.z;
-  g.log_det_cov = d.w;
-  return g;
-}
-
-Eigen::Vector3d vector3(const vec4& v) { return {v.x, v.y, v.z}; }
-
 Eigen::Matrix3d lowerMatrix(const vec4& diag, const vec4& low) {
   Eigen::Matrix3d m;
   m << diag.x, 0, 0, low.x, diag.y, 0, low.y, low.z, diag.z;
   return m;
 }
+
+WhitenedGaussian3 unpackObserved(const ObservedBlob& packed) {
+  WhitenedGaussian3 g;
+  g.mean = {packed.mean_log_weight.x, packed.mean_log_weight.y, packed.mean_log_weight.z};
+  g.whitening = lowerMatrix(packed.whitening_diag, packed.whitening_off);
+  g.log_det_cov = packed.whitening_diag.w;
+  return g;
+}
+
+Eigen::Vector3d vector3(const vec4& v) { return {v.x, v.y, v.z}; }
 
 Eigen::Matrix3d axisRotation(const Eigen::Vector3d& axis, double angle) { return Eigen::AngleAxisd(angle, axis).toRotationMatrix(); }
 

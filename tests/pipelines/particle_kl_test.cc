@@ -217,10 +217,7 @@ void loadPosed(ParticleKl& pass, const PosedBody& packed, const PosedProblem& pr
   pass.resize(static_cast<uint32_t>(problem.poses.size()), static_cast<uint32_t>(problem.observed.size()));
   for (std::size_t b = 0; b < problem.observed.size(); ++b) pass.observedBlobs()[b] = packObservedBlob(problem.observed[b]);
   pass.setBody(packed);
-  for (std::size_t p = 0; p < problem.poses.size(); ++p) {
-    const std::span<float> pose = pass.pose(static_cast<uint32_t>(p));
-    for (std::size_t i = 0; i < pose.size(); ++i) pose[i] = static_cast<float>(problem.poses[p][i]);
-  }
+  for (std::size_t p = 0; p < problem.poses.size(); ++p) pass.setPose(static_cast<uint32_t>(p), problem.poses[p]);
 }
 
 // Independent truth: body/kinematics.cc's forward kinematics and the appearance model's own
