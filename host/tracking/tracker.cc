@@ -74,8 +74,8 @@ Tracker::Tracker(body::BodyModel subject, const motion::MotionModel& model, visi
 // not the subject's. Refined (pose_refiner.h), they stand where the voxels say, and their
 // likelihoods — blobs held on the skeleton — rank them better than blob EM's scores do (on CMU
 // 60_12 frame 0 the best score went to a start facing backwards, the best L to one 6° off).
-int Tracker::refineBestStarts(const Voxels& voxels, std::vector<Eigen::VectorXd>& poses, std::vector<int>& order) const {
-  const int refined = options_.refine.rounds > 0 ? std::min<int>(options_.refine_starts, static_cast<int>(poses.size())) : 0;
+int Tracker::refineBestStarts(const Voxels& voxels, std::vector<Eigen::VectorXd>& poses, std::vector<int>& order, int count) const {
+  const int refined = options_.refine.rounds > 0 ? std::min<int>(count, static_cast<int>(poses.size())) : 0;
   if (refined == 0) return 0;
   const PoseRefiner refiner(subject_, appearance(), voxels, options_.refine);
   std::vector<double> likelihood(refined);
@@ -95,7 +95,7 @@ int Tracker::refineBestStarts(const Voxels& voxels, std::vector<Eigen::VectorXd>
   return refined;
 }
 
-void Tracker::search(const Voxels& voxels, FrameEstimate& out) {
+void Tracker::search(const Voxels& voxels, const Eigen::VectorXd* tracked, FrameEstimate& out) {
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
   for (const Eigen::Vector3f& p : voxels.positions) centroid += p.cast<double>();
   centroid /= static_cast<double>(voxels.size());
@@ -118,7 +118,18 @@ void Tracker::search(const Voxels& voxels, FrameEstimate& out) {
   std::vector<int> order(poses.size());
   std::iota(order.begin(), order.end(), 0);
   std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return scores[a] > scores[b]; });
-  const int refined = refineBestStarts(voxels, poses, order);
+  // A frame the failure test flagged while tracking: the pose the tracker had competes with the
+  // best starts, refined and ranked alike, so a search never trades it for a worse one. (On CMU
+  // 135_04 a false alarm at frame 90 made the search pick a pose with the right foot 1.2 m off,
+  // kept for eight frames, where the tracked pose was 14 cm off.)
+  int candidates = options_.refine_starts;
+  if (tracked != nullptr && options_.refine.rounds > 0 && candidates > 0) {
+    order.insert(order.begin(), static_cast<int>(poses.size()));
+    poses.push_back(*tracked);
+    clusters.push_back(last_cluster_);
+    ++candidates;
+  }
+  const int refined = refineBestStarts(voxels, poses, order, candidates);
   if (refined > 0) best = observer_.fit({poses[order[0]]}, nullptr, Detail::kFull);
   // Bias toward the best starts by rank (scale-free): weight halves every 2 ranks.
   std::vector<double> rank_scores(poses.size());
@@ -284,7 +295,7 @@ FrameEstimate Tracker::step(const Voxels& voxels) {
     }
   }
   if (!tracking_ || out.lost) {
-    search(voxels, out);
+    search(voxels, tracking_ ? &last_pose_ : nullptr, out);
     out.timings.push_back({"search", watch.lap() * 1e3});
     if (out.fit_gain < options_.observation.lost_gain) {
       out.lost = true;

@@ -96,10 +96,13 @@ class Tracker {
   const body::BodyModel& subject() const { return subject_; }
 
  private:
-  void search(const Voxels& voxels, FrameEstimate& out);
-  // Refines the first refine_starts of `poses` in `order` and puts them first in `order`, best
+  // Blob EM from every cluster's pose at search_headings headings; the best starts refined
+  // (and `tracked`, the pose the tracker had when a frame is lost while tracking, among them)
+  // lead, and the particles are spread over the starts by rank.
+  void search(const Voxels& voxels, const Eigen::VectorXd* tracked, FrameEstimate& out);
+  // Refines the first `count` of `poses` in `order` and puts them first in `order`, best
   // likelihood first; returns how many.
-  int refineBestStarts(const Voxels& voxels, std::vector<Eigen::VectorXd>& poses, std::vector<int>& order) const;
+  int refineBestStarts(const Voxels& voxels, std::vector<Eigen::VectorXd>& poses, std::vector<int>& order, int count) const;
   void propagateAll();
   void evaluate(const std::vector<ColourBlob>& observed, int layer_count, FrameEstimate& out);
   void estimate(const Voxels& voxels, FrameEstimate& out);
