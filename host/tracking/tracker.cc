@@ -119,9 +119,10 @@ void Tracker::search(const Voxels& voxels, const Eigen::VectorXd* tracked, Frame
   std::iota(order.begin(), order.end(), 0);
   std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return scores[a] > scores[b]; });
   // A frame the failure test flagged while tracking: the pose the tracker had competes with the
-  // best starts, refined and ranked alike, so a search never trades it for a worse one. (On CMU
-  // 135_04 a false alarm at frame 90 made the search pick a pose with the right foot 1.2 m off,
-  // kept for eight frames, where the tracked pose was 14 cm off.)
+  // best starts, refined and ranked alike, so a search never trades it for a pose that explains
+  // the voxels worse by that ranking. (On CMU 135_04, seed 1, a false alarm at frame 90 made the
+  // search pick a pose with the right foot's tip 1.2 m off, kept for eight frames, where the
+  // tracked pose was at most 14 cm off.)
   int candidates = options_.refine_starts;
   if (tracked != nullptr && options_.refine.rounds > 0 && candidates > 0) {
     order.insert(order.begin(), static_cast<int>(poses.size()));
