@@ -11,6 +11,11 @@
 // and ends with one line:
 //   blobs frames=… blobs=… split_merged=… lost_frames=… frames_within_3cm=… blobs_within_3cm=…
 //   ms_per_fit=… backend=…
+// With --refine every frame's given pose is also refined by articulated EM (the tracker's
+// tracking/pose_refiner.h) with the appearance: how far the likelihood's optimum lies from the
+// given pose, per joint and as the joints' mean offset (a bias of the appearance model shows
+// as an offset at the true poses); the line then ends with refine_joint_shift_mm_avg=… and
+// refine_offset_mm=x,y,z.
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
@@ -34,6 +39,7 @@
 #include "io/track_output.h"
 #include "pipelines/carve/observe.h"
 #include "tracking/blob_observer.h"
+#include "tracking/pose_refiner.h"
 #include "vision/draw.h"
 
 namespace pirouette::app {
@@ -50,6 +56,7 @@ struct BlobsCli {
   int em_iterations = tracking::ObserverOptions().em_iterations;
   int em_block = tracking::ObserverOptions().fit_block;
   int overlay_frame = -1;  // -1: the first fitted frame
+  bool refine = false;
   bool force = false;
 };
 
@@ -121,6 +128,9 @@ struct Totals {
   long long blobs_scored = 0, blobs_near = 0;
   double fit_ms = 0;
   int fits = 0;
+  int refined = 0;
+  double refine_shift_m = 0;                                  // Σ over frames of the joints' mean shift
+  Eigen::Vector3d refine_offset_m = Eigen::Vector3d::Zero();  // Σ over frames of their mean offset
 };
 
 class BlobsRun {
@@ -145,7 +155,7 @@ class BlobsRun {
     const auto [first, end] = frameRange(cli_.frames, sequence_.frameCount());
     const fs::path out(cli_.output);
     fs::create_directories(out);
-    const int changes = cli_.appearance.empty() ? learn(first, std::min(end, first + cli_.learn_frames)) : 0;
+    const int changes = cli_.appearance.empty() && cli_.learn_frames > 0 ? learn(first, std::min(end, first + cli_.learn_frames)) : 0;
     observer_.appearance().save(out / "appearance.txt", subject_);
     std::ofstream jsonl(out / "blobs.jsonl", std::ios::trunc);
     if (!jsonl) throw Error(fmt::format("{}: cannot write", (out / "blobs.jsonl").string()));
@@ -159,10 +169,16 @@ class BlobsRun {
     if (!jsonl) throw Error(fmt::format("{}: cannot write", (out / "blobs.jsonl").string()));
     const auto share = [](long long part, long long whole) { return whole > 0 ? fmt::format("{:.3f}", double(part) / whole) : "n/a"; };
     fmt::print("blobs frames={} blobs={} split_merged={} lost_frames={} frames_within_3cm={} blobs_within_3cm={} "
-               "ms_per_fit={:.1f} backend={}\n",
+               "ms_per_fit={:.1f} backend={}",
                totals_.frames, observer_.appearance().size(), changes, totals_.lost, share(totals_.frames_near, totals_.scored),
                share(totals_.blobs_near, totals_.blobs_scored), totals_.fits > 0 ? totals_.fit_ms / totals_.fits : 0.0,
                carver_->name());
+    if (cli_.refine && totals_.refined > 0) {
+      const Eigen::Vector3d offset = totals_.refine_offset_m * 1e3 / totals_.refined;
+      fmt::print(" refine_joint_shift_mm_avg={:.1f} refine_offset_mm={:.1f},{:.1f},{:.1f}", totals_.refine_shift_m * 1e3 / totals_.refined,
+                 offset.x(), offset.y(), offset.z());
+    }
+    fmt::print("\n");
   }
 
  private:
@@ -217,9 +233,35 @@ class BlobsRun {
     for (std::size_t b = 0; b < fit.blobs.size(); ++b) blobs.push_back(blobJson(fit.blobs[b], subject_.segments()[model[b].segment].name));
     if (const auto truth = truth_.find(frame); truth != truth_.end()) line["error_m"] = score(fit, truth->second, blobs);
     line["blobs"] = std::move(blobs);
+    if (cli_.refine) line["refine"] = refineGiven(voxels, poseAt(poses_, frame, cli_.poses));
     if (!overlay.empty() && !cv::imwrite(overlay.string(), overlayPicture(sequence_, frame, fit.blobs)))
       throw Error(fmt::format("{}: cannot write", overlay.string()));
     return line;
+  }
+
+  // Articulated EM from the frame's given pose: where each joint moves, and the likelihoods.
+  Json refineGiven(const tracking::Voxels& voxels, const Eigen::VectorXd& given) {
+    const tracking::PoseRefiner refiner(subject_, observer_.appearance(), voxels, tracking::RefineOptions{});
+    double refined_likelihood = 0;
+    const Eigen::VectorXd refined = refiner.refine(given, &refined_likelihood);
+    const auto from = body::forwardKinematics(subject_, given), to = body::forwardKinematics(subject_, refined);
+    Json shifts = Json::object();
+    Eigen::Vector3d offset = Eigen::Vector3d::Zero();
+    double shift = 0;
+    for (std::size_t s = 0; s < from.size(); ++s) {
+      const Eigen::Vector3d d = to[s].joint - from[s].joint;
+      shifts[subject_.segments()[s].name] = {d.x(), d.y(), d.z()};
+      offset += d / static_cast<double>(from.size());
+      shift += d.norm() / static_cast<double>(from.size());
+    }
+    ++totals_.refined;
+    totals_.refine_shift_m += shift;
+    totals_.refine_offset_m += offset;
+    return {{"log_likelihood_given", refiner.logLikelihood(given)},
+            {"log_likelihood_refined", refined_likelihood},
+            {"joint_shift_m", shift},
+            {"offset_m", {offset.x(), offset.y(), offset.z()}},
+            {"joints_m", std::move(shifts)}};
   }
 
   // Each observed blob's distance to its model blob placed at the true pose; the frame's largest.
@@ -262,8 +304,8 @@ void addBlobsCommand(CLI::App& app, const GlobalOptions& global) {
   blobs->add_option("--poses", cli->poses, "truth (the sequence's groundtruth/poses.csv) or a `pirouette track` output folder")
       ->capture_default_str();
   blobs->add_option("--appearance", cli->appearance, "Use this appearance model instead of learning one");
-  blobs->add_option("--learn-frames", cli->learn_frames, "Frames the appearance is learned from")
-      ->check(CLI::PositiveNumber)
+  blobs->add_option("--learn-frames", cli->learn_frames, "Frames the appearance is learned from (0: the body model's layout, never learned)")
+      ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   blobs->add_option("--em-iterations", cli->em_iterations, "Blob EM iterations per frame")
       ->check(CLI::PositiveNumber)
@@ -274,6 +316,7 @@ void addBlobsCommand(CLI::App& app, const GlobalOptions& global) {
   blobs->add_option("--overlay-frame", cli->overlay_frame, "Frame of overlay.png (default: the first)");
   blobs->add_option("--voxel", cli->voxel, "Visual hull voxel size (m)")->check(CLI::Range(0.002, 0.5))->capture_default_str();
   blobs->add_option("--foreground", cli->foreground, "auto | silhouettes | background")->capture_default_str();
+  blobs->add_flag("--refine", cli->refine, "Also refine every given pose by articulated EM and report how far the joints move");
   blobs->add_flag("--force", cli->force, "Write into a non-empty output folder");
   blobs->callback([cli, &global] {
     io::checkOutputFolder(cli->output, cli->force);

@@ -119,6 +119,28 @@ TEST_F(CliBlobs, FitsOnTheVoxelSummaryStayNearTheTruePose) {
   EXPECT_EQ(lostRate(lines, 0, kFrames), 0.0) << "ordinary frames flagged lost";
 }
 
+// --refine: articulated EM from each true pose with the appearance learned at the true poses.
+// The likelihood's optimum is then at the truth: measured, the joints move 3 mm on average
+// (0 on most frames, up to 9 mm), with no offset. (With the body model's layout instead,
+// --learn-frames 0, they move 42 mm and the body sinks 25 mm: the grey layout's bias that the
+// tracker's first search inherits, README.)
+TEST_F(CliBlobs, RefiningTheTruePosesWithTheLearnedAppearanceKeepsThem) {
+  const fs::path out = dir_ / "refine";
+  const auto result = runCli("blobs " + (dir_ / "seq").string() + " -o " + out.string() + " --frames 0:10 --refine");
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  const std::size_t at = result.out.find("refine_joint_shift_mm_avg=");
+  ASSERT_NE(at, std::string::npos) << result.out;
+  EXPECT_LT(std::stod(result.out.substr(at + 26)), 10.0) << result.out;
+  const auto lines = frames(out);
+  ASSERT_EQ(lines.size(), 10u);
+  for (const auto& line : lines) {
+    const auto& refine = line.at("refine");
+    EXPECT_GE(refine.at("log_likelihood_refined").get<double>(), refine.at("log_likelihood_given").get<double>());
+    EXPECT_EQ(refine.at("joints_m").size(), body::BodyModel::builtin().segments().size());
+    for (const double axis : refine.at("offset_m")) EXPECT_LT(std::abs(axis), 0.01) << line.at("frame");
+  }
+}
+
 // The studio's shirt has short sleeves: each upper arm is blue at the shoulder, skin at the
 // elbow, and must end with two blobs in those colours; the plain segments keep their layout's.
 TEST_F(CliBlobs, TheSleeveSplitsAndPlainSegmentsDoNot) {
