@@ -1,6 +1,7 @@
 // `pirouette blobs SEQ -o OUT/`: the observation half of the tracker on its own, at poses that
 // are given — the sequence's ground truth, or a track — rather than estimated. It learns the
-// appearance model from the first frames (fits at the known poses, split/merge), then fits the
+// appearance model from the first frames (fits at the known poses, split/merge; or takes it from
+// --appearance, or keeps the body model's layout with --learn-frames 0), then fits the
 // observed blobs G to every frame's hull from the previous frame's pose (what a tracker that was
 // right one frame ago would start from), applies the failure test, and writes:
 //   OUT/appearance.txt   the learned appearance model
@@ -233,7 +234,7 @@ class BlobsRun {
     for (std::size_t b = 0; b < fit.blobs.size(); ++b) blobs.push_back(blobJson(fit.blobs[b], subject_.segments()[model[b].segment].name));
     if (const auto truth = truth_.find(frame); truth != truth_.end()) line["error_m"] = score(fit, truth->second, blobs);
     line["blobs"] = std::move(blobs);
-    if (cli_.refine) line["refine"] = refineGiven(voxels, poseAt(poses_, frame, cli_.poses));
+    if (const auto given = poses_.find(frame); cli_.refine && given != poses_.end()) line["refine"] = refineGiven(voxels, given->second);
     if (!overlay.empty() && !cv::imwrite(overlay.string(), overlayPicture(sequence_, frame, fit.blobs)))
       throw Error(fmt::format("{}: cannot write", overlay.string()));
     return line;

@@ -70,8 +70,8 @@ Tracker::Tracker(body::BodyModel subject, const motion::MotionModel& model, visi
   last_pose_ = subject_.restPose();
 }
 
-// The best starts are cluster centres placed by the hull's centroid, and a centre's angles are
-// not the subject's. Refined (pose_refiner.h), they stand where the voxels say, and their
+// The best starts are cluster centres placed by the hull's centroid (and, after a false alarm,
+// the tracked pose), and a centre's angles are not the subject's. Refined (pose_refiner.h), they stand where the voxels say, and their
 // likelihoods — blobs held on the skeleton — rank them better than blob EM's scores do (on CMU
 // 60_12 frame 0 the best score went to a start facing backwards, the best L to one 6° off).
 int Tracker::refineBestStarts(const Voxels& voxels, std::vector<Eigen::VectorXd>& poses, std::vector<int>& order, int count) const {
@@ -119,10 +119,11 @@ void Tracker::search(const Voxels& voxels, const Eigen::VectorXd* tracked, Frame
   std::iota(order.begin(), order.end(), 0);
   std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return scores[a] > scores[b]; });
   // A frame the failure test flagged while tracking: the pose the tracker had competes with the
-  // best starts, refined and ranked alike, so a search never trades it for a pose that explains
-  // the voxels worse by that ranking. (On CMU 135_04, seed 1, a false alarm at frame 90 made the
-  // search pick a pose with the right foot's tip 1.2 m off, kept for eight frames, where the
-  // tracked pose was at most 14 cm off.)
+  // best starts, refined and ranked alike, so the search's lead (the observed blobs, the most
+  // particles) is never a pose that ranks below it. Needs the refinement (refine.rounds and
+  // refine_starts > 0): unrefined starts are ranked by another score. (On CMU 135_04, seed 1,
+  // a false alarm at frame 90 made the search lead with a pose whose right foot's tip was 1.2 m
+  // off, kept for eight frames, where the tracked pose was at most 14 cm off.)
   int candidates = options_.refine_starts;
   if (tracked != nullptr && options_.refine.rounds > 0 && candidates > 0) {
     order.insert(order.begin(), static_cast<int>(poses.size()));

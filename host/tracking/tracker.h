@@ -17,8 +17,9 @@
 //
 // Initialisation and recovery, without ground truth (§5.3): blob EM from every cluster's
 // centre pose at several headings around the hull's centroid; the best starts are refined by
-// articulated EM (pose_refiner.h) and ranked by their likelihood; the particles are spread
-// over the starts with a bias toward the best, and their VLMM states reset.
+// articulated EM (pose_refiner.h) and ranked by their likelihood — on a frame lost while
+// tracking, with the tracker's last estimate among them —; the particles are spread over the
+// starts with a bias toward the best, and their VLMM states reset.
 //
 // The estimate: the weighted mean of the particles (yaw averaged on the circle) — the weights
 // are tempered to a fixed effective sample size, which keeps them on one mode in practice —

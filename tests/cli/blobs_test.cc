@@ -119,14 +119,15 @@ TEST_F(CliBlobs, FitsOnTheVoxelSummaryStayNearTheTruePose) {
   EXPECT_EQ(lostRate(lines, 0, kFrames), 0.0) << "ordinary frames flagged lost";
 }
 
-// --refine: articulated EM from each true pose with the appearance learned at the true poses.
-// The likelihood's optimum is then at the truth: measured, the joints move 3 mm on average
-// (0 on most frames, up to 9 mm), with no offset. (With the body model's layout instead,
-// --learn-frames 0, they move 42 mm and the body sinks 25 mm: the grey layout's bias that the
-// tracker's first search inherits, README.)
-TEST_F(CliBlobs, RefiningTheTruePosesWithTheLearnedAppearanceKeepsThem) {
+// --refine: articulated EM from each given pose. At the true poses, with the appearance learned
+// there, the likelihood's optimum is the truth: measured, the joints move 3 mm on average (0 on
+// most frames, up to 9 mm), with no offset. Given the true poses 4 cm too low, it finds the 4 cm
+// (measured 37–44 mm up).
+// (With the body model's layout instead, --learn-frames 0, the joints move 42 mm from the truth
+// and the body sinks 25 mm: the grey layout's bias that the tracker's first search inherits.)
+TEST_F(CliBlobs, RefiningTheGivenPosesFindsWhereTheLikelihoodPutsThem) {
   const fs::path out = dir_ / "refine";
-  const auto result = runCli("blobs " + (dir_ / "seq").string() + " -o " + out.string() + " --frames 0:10 --refine");
+  auto result = runCli("blobs " + (dir_ / "seq").string() + " -o " + out.string() + " --frames 0:10 --refine");
   ASSERT_EQ(result.exit_code, 0) << result.err;
   const std::size_t at = result.out.find("refine_joint_shift_mm_avg=");
   ASSERT_NE(at, std::string::npos) << result.out;
@@ -135,9 +136,18 @@ TEST_F(CliBlobs, RefiningTheTruePosesWithTheLearnedAppearanceKeepsThem) {
   ASSERT_EQ(lines.size(), 10u);
   for (const auto& line : lines) {
     const auto& refine = line.at("refine");
-    EXPECT_GE(refine.at("log_likelihood_refined").get<double>(), refine.at("log_likelihood_given").get<double>());
     EXPECT_EQ(refine.at("joints_m").size(), body::BodyModel::builtin().segments().size());
     for (const double axis : refine.at("offset_m")) EXPECT_LT(std::abs(axis), 0.01) << line.at("frame");
+  }
+  const fs::path low = wrongTrack("low_track", [](std::vector<double>& pose) { pose[2] -= 0.04; });
+  const fs::path low_out = dir_ / "refine_low";
+  result = runCli("blobs " + (dir_ / "seq").string() + " -o " + low_out.string() + " --frames " + std::to_string(kEventFirst) + ":" +
+                  std::to_string(kEventEnd) + " --poses " + low.string() + " --appearance " + (out / "appearance.txt").string() + " --refine");
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  for (const auto& line : frames(low_out)) {
+    const auto& refine = line.at("refine");
+    EXPECT_NEAR(refine.at("offset_m")[2].get<double>(), 0.04, 0.012) << line.at("frame");
+    EXPECT_GT(refine.at("log_likelihood_refined").get<double>(), refine.at("log_likelihood_given").get<double>()) << line.at("frame");
   }
 }
 
