@@ -71,9 +71,10 @@ Tracker::Tracker(body::BodyModel subject, const motion::MotionModel& model, visi
 }
 
 // The best starts are cluster centres placed by the hull's centroid (and, after a false alarm,
-// the tracked pose), and a centre's angles are not the subject's. Refined (pose_refiner.h), they stand where the voxels say, and their
-// likelihoods — blobs held on the skeleton — rank them better than blob EM's scores do (on CMU
-// 60_12 frame 0 the best score went to a start facing backwards, the best L to one 6° off).
+// the tracked pose), and a centre's angles are not the subject's. Refined (pose_refiner.h),
+// they stand where the voxels say, and their likelihoods — blobs held on the skeleton — rank
+// them better than blob EM's scores do (on CMU 60_12 frame 0 the best score went to a start
+// facing backwards, the best L to one 6° off).
 int Tracker::refineBestStarts(const Voxels& voxels, std::vector<Eigen::VectorXd>& poses, std::vector<int>& order, int count) const {
   const int refined = options_.refine.rounds > 0 ? std::min<int>(count, static_cast<int>(poses.size())) : 0;
   if (refined == 0) return 0;

@@ -129,9 +129,10 @@ TEST_F(CliBlobs, RefiningTheGivenPosesFindsWhereTheLikelihoodPutsThem) {
   const fs::path out = dir_ / "refine";
   auto result = runCli("blobs " + (dir_ / "seq").string() + " -o " + out.string() + " --frames 0:10 --refine");
   ASSERT_EQ(result.exit_code, 0) << result.err;
-  const std::size_t at = result.out.find("refine_joint_shift_mm_avg=");
+  const std::string key = "refine_joint_shift_mm_avg=";
+  const std::size_t at = result.out.find(key);
   ASSERT_NE(at, std::string::npos) << result.out;
-  EXPECT_LT(std::stod(result.out.substr(at + 26)), 10.0) << result.out;
+  EXPECT_LT(std::stod(result.out.substr(at + key.size())), 10.0) << result.out;
   const auto lines = frames(out);
   ASSERT_EQ(lines.size(), 10u);
   for (const auto& line : lines) {
