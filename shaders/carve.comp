@@ -83,6 +83,71 @@ uint foregroundCount(CarveCamera camera, ivec4 rect) {
 
 uint rectArea(ivec4 rect) { return uint((rect.y - rect.x + 1) * (rect.w - rect.z + 1)); }
 
+// The outline of a finest voxel's 8 projected corners (corner k at (k & 1, k >> 1 & 1, k >> 2))
+// as the shape a parallelepiped projects to: centre, three half-edges, and each half-edge's
+// reach Σ_j |e_i × e_j|: p is inside when |e_i × (p − centre)| ≤ reach_i for all three (the CPU
+// reference's Outline, the same arithmetic).
+struct Outline {
+  vec2 centre;
+  vec2 half_edge[3];
+  float reach[3];
+  float inverse_v[3];  // 1 / half_edge.y (0 when it is level)
+};
+
+float cross2(vec2 a, vec2 b) { return a.x * b.y - a.y * b.x; }
+
+Outline outlineOf(vec2 k[8]) {
+  Outline o;
+  o.centre = (((k[0] + k[1]) + (k[2] + k[3])) + ((k[4] + k[5]) + (k[6] + k[7]))) * 0.125;
+  o.half_edge[0] = (((k[1] - k[0]) + (k[3] - k[2])) + ((k[5] - k[4]) + (k[7] - k[6]))) * 0.125;
+  o.half_edge[1] = (((k[2] - k[0]) + (k[3] - k[1])) + ((k[6] - k[4]) + (k[7] - k[5]))) * 0.125;
+  o.half_edge[2] = (((k[4] - k[0]) + (k[5] - k[1])) + ((k[6] - k[2]) + (k[7] - k[3]))) * 0.125;
+  const float c01 = abs(cross2(o.half_edge[0], o.half_edge[1])), c02 = abs(cross2(o.half_edge[0], o.half_edge[2])),
+              c12 = abs(cross2(o.half_edge[1], o.half_edge[2]));
+  o.reach[0] = c01 + c02;
+  o.reach[1] = c01 + c12;
+  o.reach[2] = c02 + c12;
+  [[unroll]] for (uint i = 0u; i < 3u; ++i) o.inverse_v[i] = o.half_edge[i].y == 0.0 ? 0.0 : 1.0 / o.half_edge[i].y;
+  return o;
+}
+
+// The pixels of row y between columns x0 and x1 whose centre lies in the outline (first, last;
+// first > last: none).
+ivec2 outlineSpan(Outline o, int y, int x0, int x1) {
+  const float dv = float(y) - o.centre.y;
+  float low = -1e30, high = 1e30;  // of x − centre.x
+  [[unroll]] for (uint i = 0u; i < 3u; ++i) {
+    const float a = o.half_edge[i].x * dv;
+    const float d0 = (a - o.reach[i]) * o.inverse_v[i], d1 = (a + o.reach[i]) * o.inverse_v[i];
+    // A level half-edge bounds no column: its slab holds the whole row or none of it.
+    const bool level = o.inverse_v[i] == 0.0, level_miss = level && abs(a) > o.reach[i];
+    low = level_miss ? 1e30 : (level ? low : max(low, min(d0, d1)));
+    high = level ? high : min(high, max(d0, d1));
+  }
+  const float from = max(float(x0), ceil(o.centre.x + low)), to = min(float(x1), floor(o.centre.x + high));
+  return from > to ? ivec2(1, 0) : ivec2(int(from), int(to));
+}
+
+// Whether at least half of the pixels a finest voxel paints in a camera are foreground: those of
+// its footprint rectangle `rect` whose centre lies in its outline, as the CPU reference's
+// paintedPixels counts them; when it paints none, the rectangle's (`rect_foreground` of
+// `rect_area` pixels). (Deciding from the painted pixels' count first, and reading the table
+// only when that left it open, measured no faster on lavapipe; nor did skipping the level
+// half-edges with an early return, which was slower.)
+bool paintsMostlyForeground(CarveCamera camera, vec2 corners[8], ivec4 rect, uint rect_foreground, uint rect_area) {
+  const Outline outline = outlineOf(corners);
+  uint painted = 0u, foreground = 0u;
+  for (int y = rect.z; y <= rect.w; ++y) {
+    const ivec2 span = outlineSpan(outline, y, rect.x, rect.y);
+    if (span.x <= span.y) {
+      painted += uint(span.y - span.x + 1);
+      foreground += foregroundCount(camera, ivec4(span.x, span.y, y, y));
+    }
+  }
+  if (painted == 0u) return 2u * rect_foreground >= rect_area;
+  return 2u * foreground >= painted;
+}
+
 // 8 cells of a level tested together (the children of a cell the level before kept, or at
 // level 0 a block of coarse cells; `alive`: those to test): the 27 lattice points of their
 // corners are projected once per camera. A cell's footprint in a camera is the pixel rectangle
@@ -90,8 +155,9 @@ uint rectArea(ivec4 rect) { return uint((rect.y - rect.x + 1) * (rect.w - rect.z
 // cells kept (bit c: cell first + (c & 1, c >> 1 & 1, c >> 2)) and in `full` those found full.
 // Above the finest level a cell is dropped when its footprint holds no foreground pixel in some
 // camera (or lies outside its image), and full when it holds only foreground pixels in every
-// camera; at the finest level it is kept when at least half of its footprint is foreground in
-// every camera that can judge it.
+// camera; at the finest level it is kept when at least half of the pixels it paints (those
+// inside its corners' outline; its footprint when none) are foreground in every camera that
+// can judge it.
 uint testChildren(uvec3 first, uint level, uint alive, out uint full) {
   const bool finest = level == params.coarse_dims.w;
   const float size = params.origin_voxel.w * float(1u << (params.coarse_dims.w - level));
@@ -119,11 +185,12 @@ uint testChildren(uvec3 first, uint level, uint alive, out uint full) {
     [[unroll]] for (uint child = 0u; child < 8u; ++child) {
       if ((alive & (1u << child)) == 0u) continue;
       const uint base = (child & 1u) + 3u * ((child >> 1) & 1u) + 9u * (child >> 2);
-      vec2 lo = vec2(1e30), hi = vec2(-1e30);
+      vec2 lo = vec2(1e30), hi = vec2(-1e30), corners[8];
       bool judged = true;
       [[unroll]] for (uint corner = 0u; corner < 8u; ++corner) {
         const uint p = base + (corner & 1u) + 3u * ((corner >> 1) & 1u) + 9u * (corner >> 2);
         judged = judged && (in_front & (1u << p)) != 0u;
+        corners[corner] = points[p];
         lo = min(lo, points[p]);
         hi = max(hi, points[p]);
       }
@@ -135,7 +202,13 @@ uint testChildren(uvec3 first, uint level, uint alive, out uint full) {
       bool keep = rect.x <= rect.y && rect.z <= rect.w;
       if (keep) {
         const uint foreground_pixels = foregroundCount(camera, rect), area = rectArea(rect);
-        keep = finest ? 2u * foreground_pixels >= area : foreground_pixels != 0u;
+        if (finest) {
+          // A rectangle all foreground or all background decides the painted pixels alike.
+          keep = foreground_pixels == area;
+          if (!keep && foreground_pixels != 0u) keep = paintsMostlyForeground(camera, corners, rect, foreground_pixels, area);
+        } else {
+          keep = foreground_pixels != 0u;
+        }
         if (foreground_pixels != area) full &= ~(1u << child);
       }
       if (!keep) alive &= ~(1u << child);

@@ -78,7 +78,7 @@ CaptureVolume jointlySeenVolume(const std::vector<Camera>& cameras, double top) 
   for (const Camera& camera : cameras) lo = lo.cwiseMin(camera.centre().head<2>()), hi = hi.cwiseMax(camera.centre().head<2>());
   // Sample the floor between the cameras on a 5 cm grid (at most 400 × 400 points).
   const double step = std::max(0.05, (hi - lo).maxCoeff() / 400);
-  CaptureVolume volume{{1e300, 1e300, 0.0}, {-1e300, -1e300, top}};
+  CaptureVolume volume{{1e300, 1e300, -kBelowFloor}, {-1e300, -1e300, top}};
   bool any = false;
   for (double x = lo.x(); x <= hi.x(); x += step)
     for (double y = lo.y(); y <= hi.y(); y += step) {

@@ -41,9 +41,13 @@ Camera lookAtCamera(std::string name, const Eigen::Vector3d& eye, const Eigen::V
                     double horizontal_fov_rad);
 
 // Where a sequence without a stated capture volume is captured (DESIGN §4): the floor area
-// every camera sees, at the floor and 1 m above it, from the floor to `top`. Throws Error when the cameras
-// see no floor in common.
+// every camera sees, at the floor and 1 m above it, from kBelowFloor under the floor to `top`.
+// Throws Error when the cameras see no floor in common.
 CaptureVolume jointlySeenVolume(const std::vector<Camera>& cameras, double top = 2.5);
+
+// How far below z = 0 such a volume starts: a calibration's floor is only roughly z = 0
+// (PARSEC's feet reach 6 cm below it, and a volume from the floor up cut them off).
+constexpr double kBelowFloor = 0.1;
 
 // EasyMocap calibration: dir/intri.yml (names, K_<cam>, dist_<cam>, W_<cam>, H_<cam>) and
 // dir/extri.yml (names, R_<cam> Rodrigues, Rot_<cam>, T_<cam>).

@@ -10,6 +10,65 @@ namespace {
 
 enum class Coverage { kEmpty, kPartial, kFull };
 
+struct Pixel {
+  float u, v;
+};
+
+struct PaintedPixels {
+  std::uint32_t pixels = 0, foreground = 0;
+};
+
+// The outline of a voxel's 8 projected corners (corner k at (k & 1, k >> 1 & 1, k >> 2)), taken
+// as the shape a parallelepiped projects to: its centre and three half-edges (each axis' four
+// projected edges averaged, halved). A point p is inside when |e_i × (p − centre)| ≤ reach_i =
+// Σ_j |e_i × e_j| for each half-edge e_i: three slabs, so a pixel row meets it in one span.
+// Exact for an affine camera; perspective and lens distortion move the outline of a voxel a few
+// pixels wide by a small fraction of a pixel. The shader's Outline is the same arithmetic.
+struct Outline {
+  Pixel centre;
+  Pixel half_edge[3];
+  float reach[3];
+  float inverse_v[3];  // 1 / half_edge.v (0 when it is level)
+};
+
+Pixel operator+(Pixel a, Pixel b) { return {a.u + b.u, a.v + b.v}; }
+Pixel operator-(Pixel a, Pixel b) { return {a.u - b.u, a.v - b.v}; }
+Pixel operator*(Pixel a, float s) { return {a.u * s, a.v * s}; }
+float cross(Pixel a, Pixel b) { return a.u * b.v - a.v * b.u; }
+
+Outline outlineOf(const Pixel (&k)[8]) {
+  Outline o;
+  o.centre = (((k[0] + k[1]) + (k[2] + k[3])) + ((k[4] + k[5]) + (k[6] + k[7]))) * 0.125f;
+  o.half_edge[0] = (((k[1] - k[0]) + (k[3] - k[2])) + ((k[5] - k[4]) + (k[7] - k[6]))) * 0.125f;
+  o.half_edge[1] = (((k[2] - k[0]) + (k[3] - k[1])) + ((k[6] - k[4]) + (k[7] - k[5]))) * 0.125f;
+  o.half_edge[2] = (((k[4] - k[0]) + (k[5] - k[1])) + ((k[6] - k[2]) + (k[7] - k[3]))) * 0.125f;
+  const float c01 = std::abs(cross(o.half_edge[0], o.half_edge[1])), c02 = std::abs(cross(o.half_edge[0], o.half_edge[2])),
+              c12 = std::abs(cross(o.half_edge[1], o.half_edge[2]));
+  o.reach[0] = c01 + c02, o.reach[1] = c01 + c12, o.reach[2] = c02 + c12;
+  for (int i = 0; i < 3; ++i) o.inverse_v[i] = o.half_edge[i].v == 0.0f ? 0.0f : 1.0f / o.half_edge[i].v;
+  return o;
+}
+
+// The pixels of row y between columns x0 and x1 whose centre lies in the outline: first..last;
+// false when none.
+bool outlineSpan(const Outline& o, int y, int x0, int x1, int& first, int& last) {
+  const float dv = float(y) - o.centre.v;
+  float low = -1e30f, high = 1e30f;  // of u − centre.u
+  for (int i = 0; i < 3; ++i) {
+    const float a = o.half_edge[i].u * dv;
+    if (o.inverse_v[i] == 0.0f) {
+      if (std::abs(a) > o.reach[i]) return false;
+      continue;
+    }
+    const float d0 = (a - o.reach[i]) * o.inverse_v[i], d1 = (a + o.reach[i]) * o.inverse_v[i];
+    low = std::max(low, std::min(d0, d1)), high = std::min(high, std::max(d0, d1));
+  }
+  const float from = std::max(float(x0), std::ceil(o.centre.u + low)), to = std::min(float(x1), std::floor(o.centre.u + high));
+  if (from > to) return false;
+  first = int(from), last = int(to);
+  return true;
+}
+
 // OpenCV's projection (pinhole + k1 k2 p1 p2 k3), the shader's arithmetic.
 bool project(const CarveCamera& c, float px, float py, float pz, float& u, float& v) {
   const float xc = c.row0.x * px + c.row0.y * py + c.row0.z * pz + c.row0.w;
@@ -108,8 +167,9 @@ class Reference {
   // behind the camera (then the camera cannot judge the cell). A corner is the lattice point
   // origin + (index + offset) × size, the one formula for every corner (the shader projects the
   // lattice points that neighbouring cells share once).
+  // `corners` (when given) receives the 8 projected corners, corner k at (k & 1, k >> 1 & 1, k >> 2).
   bool footprint(const CarveCamera& camera, std::uint32_t cell, std::uint32_t level, float size, int& px0, int& px1, int& py0,
-                 int& py1) const {
+                 int& py1, Pixel* corners = nullptr) const {
     const std::uint32_t ix = (cell & CARVE_AXIS_MASK) + offsetX(level), iy = ((cell >> CARVE_AXIS_BITS) & CARVE_AXIS_MASK) + offsetY(level),
                         iz = ((cell >> (2 * CARVE_AXIS_BITS)) & CARVE_AXIS_MASK) + offsetZ(level);
     float u_min = 1e30f, u_max = -1e30f, v_min = 1e30f, v_max = -1e30f;
@@ -119,6 +179,7 @@ class Reference {
       const float py = p_.origin_voxel.y + float(iy + ((corner >> 1) & 1)) * size;
       const float pz = p_.origin_voxel.z + float(iz + (corner >> 2)) * size;
       if (!project(camera, px, py, pz, u, v)) return false;
+      if (corners) corners[corner] = {u, v};
       u_min = std::min(u_min, u), u_max = std::max(u_max, u), v_min = std::min(v_min, v), v_max = std::max(v_max, v);
     }
     const int width = int(camera.image.y), height = int(camera.image.z);
@@ -171,15 +232,39 @@ class Reference {
     return all_full ? Coverage::kFull : Coverage::kPartial;
   }
 
-  // A finest voxel stays when at least half of its footprint is foreground in every camera
-  // that can judge it.
+  // The pixels of rectangle x0..x1 × y0..y1 a voxel paints in camera c, and how many of them are
+  // foreground (Outline's pixels; the shader's paintsMostlyForeground counts them alike).
+  PaintedPixels paintedPixels(std::size_t c, const Pixel (&corners)[8], int x0, int x1, int y0, int y1) const {
+    const Outline outline = outlineOf(corners);
+    PaintedPixels painted;
+    for (int y = y0; y <= y1; ++y) {
+      int first, last;
+      if (!outlineSpan(outline, y, x0, x1, first, last)) continue;
+      painted.pixels += std::uint32_t(last - first + 1);
+      painted.foreground += foregroundCount(c, first, last, y, y);
+    }
+    return painted;
+  }
+
+  // A finest voxel stays when at least half of the pixels it paints are foreground in every
+  // camera that can judge it (when it paints none, its footprint rectangle's). Half of the
+  // footprint rectangle instead kept voxels that paint mostly background: the rectangle reaches
+  // past the outline, and the hull's silhouette grew by a ring (PARSEC's mask IoU 0.798–0.800 →
+  // 0.800–0.801 with the capture volume then used).
   bool mostlyForeground(std::uint32_t cell) const {
     const float size = p_.origin_voxel.w;
     for (std::size_t c = 0; c < cameras_.size(); ++c) {
       int px0, px1, py0, py1;
-      if (!footprint(cameras_[c], cell, p_.coarse_dims.w, size, px0, px1, py0, py1)) continue;
+      Pixel corners[8];
+      if (!footprint(cameras_[c], cell, p_.coarse_dims.w, size, px0, px1, py0, py1, corners)) continue;
       if (px0 > px1 || py0 > py1) return false;
-      if (2 * foregroundCount(c, px0, px1, py0, py1) < std::uint32_t((px1 - px0 + 1) * (py1 - py0 + 1))) return false;
+      // A rectangle all foreground or all background decides the painted pixels alike.
+      const std::uint32_t area = std::uint32_t((px1 - px0 + 1) * (py1 - py0 + 1)), in_rectangle = foregroundCount(c, px0, px1, py0, py1);
+      if (in_rectangle == area) continue;
+      if (in_rectangle == 0) return false;
+      PaintedPixels painted = paintedPixels(c, corners, px0, px1, py0, py1);
+      if (painted.pixels == 0) painted = {area, in_rectangle};
+      if (2 * painted.foreground < painted.pixels) return false;
     }
     return true;
   }

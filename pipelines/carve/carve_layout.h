@@ -19,10 +19,15 @@
 // count comes from the table (pixels outside the window count as background: the window is made
 // wide enough that no footprint reaches past it). No foreground pixel in some camera → the
 // cell is empty and dropped; only foreground pixels in every camera → full (its children are
-// kept untested); otherwise it is subdivided. A finest voxel is kept when at least half of its
-// footprint is foreground in every camera (or its parent was full), and gets the mean colour of
-// the pixels its centre projects to. (The footprint's majority rather than the centre's pixel
-// alone: a voxel straddling a silhouette's edge is decided by how much of it is inside.)
+// kept untested); otherwise it is subdivided. A finest voxel is kept when at least half of the
+// pixels it paints are foreground in every camera (or its parent was full), and gets the mean
+// colour of the pixels its centre projects to. The pixels it paints are those whose centre lies
+// in the outline of its projected corners (what hullSilhouette draws, to a fraction of a pixel:
+// the outline is taken as a parallelepiped's, three slabs; the footprint rectangle when it holds
+// no pixel centre), counted from the table one row span at a time. (A majority
+// rather than the centre's pixel alone: a voxel straddling a silhouette's edge is decided by
+// how much of it is inside; of the pixels it paints rather than of its rectangle, whose
+// corners reach past the outline: that kept voxels whose paint was mostly background.)
 //
 // Dispatches per frame: classify, sum the rows, then one per level (2 + levels below the coarse
 // one + 1),

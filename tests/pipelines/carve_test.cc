@@ -301,9 +301,9 @@ TEST(CarveStudio, TheHullHoldsTheBodyAndMoreCamerasCarveItTighter) {
               "8 cameras recall %.4f precision %.3f (%zu hull)\n",
               four.recall, four.precision, four.hull, four.body, eight.recall, eight.precision, eight.hull);
   EXPECT_GT(four.body, 2000u);
-  // The paper's rig keeps ≥ 98 % of the body (measured 99.3–99.5 %). Every camera can carve a
+  // The paper's rig keeps ≥ 98 % of the body (measured 99.2–99.3 %). Every camera can carve a
   // true voxel whose footprint is mostly outside its silhouette's edge, so eight cameras keep a
-  // little less (measured 96.8–99.1 %).
+  // little less (measured 98.4–98.7 %).
   EXPECT_GE(four.recall, 0.98);
   EXPECT_GE(eight.recall, 0.95);
   // A visual hull is the body plus what no camera can rule out: fewer with more cameras.
@@ -440,10 +440,76 @@ TEST(Carve, TheHullSilhouetteIsThePixelsWhoseRaysMeetTheHull) {
   EXPECT_LE(mismatched, covered / 200) << covered << " pixels' rays meet the voxels";
 }
 
+// The finest voxels kept are those of which at least half the pixels they paint (hullSilhouette's:
+// pixel centres in the convex hull of the projected corners, cv::convexHull here) are foreground
+// in every camera, checked cell by cell over the whole grid. Cells that paint no pixel in some
+// camera are left out (then the footprint rectangle decides). The carve takes each outline as a
+// parallelepiped's and projects in float: a pixel centre on an outline may go either way, so
+// 1 % of the cells that paint mostly foreground may disagree (measured 5–15 of 4500–7800).
+// Keeping the voxels whose footprint rectangle was half foreground (the rule before) fails
+// this: 112–164 cells of 3300–6800 disagreed.
+TEST(Carve, AVoxelIsKeptWhenMostOfThePixelsItPaintsAreForeground) {
+  PIROUETTE_FRESH_SEED(seed);
+  std::mt19937_64 rng(seed);
+  cv::theRNG().state = seed;
+  const auto cameras = ringOfCameras(4, 640, 480, rng);
+  const CarveGrid grid = CarveGrid::fit(kVolume, 0.04);
+  const std::vector<Ball> balls = randomBalls(rng);
+  std::vector<cv::Mat> images, masks;
+  for (const auto& camera : cameras) {
+    images.push_back(noiseImage(camera.width, camera.height));
+    masks.push_back(blobMask(camera, balls, rng));
+  }
+  CarveCpu carver;
+  carver.configure(cameras, grid, nullptr);
+  std::set<std::uint32_t> kept;
+  for (const Voxel& voxel : carver.carve(images, masks).voxels) kept.insert(voxel.cell);
+  // 0: paints mostly foreground in every camera, 1: not, 2: paints no pixel in some camera.
+  auto verdict = [&](std::uint32_t cell) {
+    const Eigen::Vector3d centre = grid.centre(cell);
+    const double half = 0.5 * grid.voxel;
+    bool mostly = true;
+    for (std::size_t c = 0; c < cameras.size(); ++c) {
+      std::vector<cv::Point2f> corners, outline;
+      for (int corner = 0; corner < 8; ++corner) {
+        const auto pixel = cameras[c].project(centre + half * Eigen::Vector3d((corner & 1) ? 1 : -1, (corner & 2) ? 1 : -1, (corner & 4) ? 1 : -1));
+        corners.emplace_back(float(pixel->x()), float(pixel->y()));
+      }
+      cv::convexHull(corners, outline);
+      const cv::Rect box = cv::boundingRect(outline) & cv::Rect(0, 0, cameras[c].width, cameras[c].height);
+      int painted = 0, foreground = 0;
+      for (int y = box.y; y < box.y + box.height; ++y)
+        for (int x = box.x; x < box.x + box.width; ++x)
+          if (cv::pointPolygonTest(outline, cv::Point2f(float(x), float(y)), false) >= 0)
+            ++painted, foreground += masks[c].at<std::uint8_t>(y, x) != 0;
+      if (painted == 0) return 2;
+      mostly = mostly && 2 * foreground >= painted;
+    }
+    return mostly ? 0 : 1;
+  };
+  const Eigen::Vector3i finest = grid.coarse * (1 << grid.levels);
+  int agreeing = 0, disagreeing = 0, mostly_foreground = 0;
+  for (int z = 0; z < finest.z(); ++z)
+    for (int y = 0; y < finest.y(); ++y)
+      for (int x = 0; x < finest.x(); ++x) {
+        const std::uint32_t cell = x | (y << CARVE_AXIS_BITS) | (z << (2 * CARVE_AXIS_BITS));
+        const int v = verdict(cell);
+        if (v == 2) continue;
+        mostly_foreground += v == 0;
+        ((v == 0) == (kept.count(cell) > 0) ? agreeing : disagreeing) += 1;
+      }
+  std::printf("%d cells paint mostly foreground, %zu kept; %d cells agree, %d disagree\n", mostly_foreground, kept.size(), agreeing,
+              disagreeing);
+  EXPECT_GT(mostly_foreground, 1000) << "the inputs leave something to compare";
+  EXPECT_LE(disagreeing, mostly_foreground / 100);
+}
+
 // PARSEC bodytrack with its own FG masks: the hull projected back into the cameras overlaps the
-// masks. At 2 cm the mean IoU is 0.798–0.800 (0.77–0.83 per camera); at 1 cm 0.824. What keeps it
-// there is in the masks: specks of foreground no hull explains, and limbs one mask has that
-// another lacks (recall 0.86–0.92 per camera at both sizes).
+// masks. At 2 cm the mean IoU is 0.801–0.802 (0.776–0.835 per camera); at 1 cm 0.83. What keeps
+// it there is in the masks: specks of foreground no hull explains, holes, and limbs one mask has
+// that another lacks (recall 0.86–0.92 per camera at both sizes). It was 0.798–0.800 at 2 cm
+// when a voxel's majority was of its footprint rectangle rather than of the pixels it paints,
+// and when the capture volume began at z = 0, under the feet in these calibrations.
 TEST(CarveRealData, ParsecHullMatchesItsMasks) {
   const auto folder = testing::sharedDataDir() / "multiview" / "parsec-bodytrack" / "sequenceB_4";
   PIROUETTE_REQUIRE_SHARED_DATA(folder);
@@ -466,8 +532,7 @@ TEST(CarveRealData, ParsecHullMatchesItsMasks) {
       }
       const double mean = sum / sequence.cameras().size();
       std::printf("PARSEC frame %d, %.0f cm voxels: mean mask IoU %.3f\n", frame, voxel * 100, mean);
-      // The 0.8 holds at 1 cm; at 2 cm the hull's own voxel size costs ~0.025.
-      EXPECT_GE(mean, voxel < 0.015 ? 0.8 : 0.79) << "voxel " << voxel << " frame " << frame;
+      EXPECT_GE(mean, 0.8) << "voxel " << voxel << " frame " << frame;
     }
   }
 }
