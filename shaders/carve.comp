@@ -131,9 +131,9 @@ ivec2 outlineSpan(Outline o, int y, int x0, int x1) {
 // Whether at least half of the pixels a finest voxel paints in a camera are foreground: those of
 // its footprint rectangle `rect` whose centre lies in its outline, as the CPU reference's
 // paintedPixels counts them; when it paints none, the rectangle's (`rect_foreground` of
-// `rect_area` pixels). (Deciding from the painted pixels' count first, and reading the table
-// only when that left it open, measured no faster on lavapipe; nor did skipping the level
-// half-edges with an early return, which was slower.)
+// `rect_area` pixels). Measured on lavapipe: deciding from the painted pixels' count first and
+// reading the table only when that leaves it open is no faster; an early return for a level
+// half-edge in outlineSpan (instead of the selects) made the finest level ~40 % slower.
 bool paintsMostlyForeground(CarveCamera camera, vec2 corners[8], ivec4 rect, uint rect_foreground, uint rect_area) {
   const Outline outline = outlineOf(corners);
   uint painted = 0u, foreground = 0u;

@@ -201,7 +201,7 @@ bool camouflages(const Eigen::Vector3f& material, const Eigen::Vector3f& surface
   const float darkest = static_cast<float>(test.darkest_shadow);
   // The test's noise-scaled threshold plus one σ: a pixel whose residual is that large is called
   // foreground ~84 % of the time (the noise along the residual is one σ), which the carve's
-  // majority-of-the-footprint rule needs; at the bare threshold only half would be.
+  // majority rule (half of a voxel's pixels) needs; at the bare threshold only half would be.
   const float sigma = std::max(noise_sigma, static_cast<float>(test.min_sigma));
   const float tolerance = (vision::chiQuantile(test.detection_rate) + 1.0f) * sigma;
   const float m = material.norm(), c = surface.norm();

@@ -249,8 +249,8 @@ class Reference {
   // A finest voxel stays when at least half of the pixels it paints are foreground in every
   // camera that can judge it (when it paints none, its footprint rectangle's). Half of the
   // footprint rectangle instead kept voxels that paint mostly background: the rectangle reaches
-  // past the outline, and the hull's silhouette grew by a ring (PARSEC's mask IoU 0.798–0.800 →
-  // 0.800–0.801 with the capture volume then used).
+  // past the outline, and the hull's silhouette grew by a rim (alone, this rule lifted PARSEC's
+  // mean mask IoU at 2 cm from 0.798–0.800 to 0.8005–0.801).
   bool mostlyForeground(std::uint32_t cell) const {
     const float size = p_.origin_voxel.w;
     for (std::size_t c = 0; c < cameras_.size(); ++c) {

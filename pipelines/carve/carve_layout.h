@@ -24,10 +24,11 @@
 // colour of the pixels its centre projects to. The pixels it paints are those whose centre lies
 // in the outline of its projected corners (what hullSilhouette draws, to a fraction of a pixel:
 // the outline is taken as a parallelepiped's, three slabs; the footprint rectangle when it holds
-// no pixel centre), counted from the table one row span at a time. (A majority
-// rather than the centre's pixel alone: a voxel straddling a silhouette's edge is decided by
-// how much of it is inside; of the pixels it paints rather than of its rectangle, whose
-// corners reach past the outline: that kept voxels whose paint was mostly background.)
+// no pixel centre), counted from the table one row span at a time. (A majority rather than the
+// centre's pixel alone: a voxel straddling a silhouette's edge is decided by how much of it is
+// inside. A majority of the pixels it paints rather than of its rectangle: the rectangle
+// reaches past the outline, so half of it could be foreground while most of the voxel's own
+// pixels were background.)
 //
 // Dispatches per frame: classify, sum the rows, then one per level (2 + levels below the coarse
 // one + 1),

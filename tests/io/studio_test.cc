@@ -181,8 +181,8 @@ TEST(Studio, NoRoomSurfaceCanHideTheSubjectFromTheForegroundTest) {
     const vision::ForegroundThresholds& thresholds = background.thresholds();
     int hidden = 0;
     for (vision::BackgroundPixel pixel : background.pixels()) {
-      // The sensor's own noise, not each pixel's estimate of it (which spreads
-      // by ±30 % at random, pixel by pixel: the carve's majority-of-the-footprint rule absorbs
+      // The sensor's own noise, not each pixel's estimate of it (which spreads by ±30 % at
+      // random, pixel by pixel: the carve's majority rule, half of a voxel's pixels, absorbs
       // that; a surface the test cannot see the subject against would not be absorbed).
       for (float& inv : pixel.inv_sigma) inv = 1.0f / sigma;
       for (const cv::Vec3b& colour : seen) hidden += !vision::BackgroundModel::isForeground(pixel, colour, thresholds);

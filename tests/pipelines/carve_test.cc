@@ -302,8 +302,8 @@ TEST(CarveStudio, TheHullHoldsTheBodyAndMoreCamerasCarveItTighter) {
               four.recall, four.precision, four.hull, four.body, eight.recall, eight.precision, eight.hull);
   EXPECT_GT(four.body, 2000u);
   // The paper's rig keeps ≥ 98 % of the body (measured 99.2–99.3 %). Every camera can carve a
-  // true voxel whose footprint is mostly outside its silhouette's edge, so eight cameras keep a
-  // little less (measured 98.4–98.7 %).
+  // true voxel (centre inside the body) that paints mostly pixels outside its silhouette's edge,
+  // so eight cameras keep a little less (measured 98.4–98.7 %).
   EXPECT_GE(four.recall, 0.98);
   EXPECT_GE(eight.recall, 0.95);
   // A visual hull is the body plus what no camera can rule out: fewer with more cameras.
@@ -444,10 +444,11 @@ TEST(Carve, TheHullSilhouetteIsThePixelsWhoseRaysMeetTheHull) {
 // pixel centres in the convex hull of the projected corners, cv::convexHull here) are foreground
 // in every camera, checked cell by cell over the whole grid. Cells that paint no pixel in some
 // camera are left out (then the footprint rectangle decides). The carve takes each outline as a
-// parallelepiped's and projects in float: a pixel centre on an outline may go either way, so
-// 1 % of the cells that paint mostly foreground may disagree (measured 5–15 of 4500–7800).
+// parallelepiped's (perspective and lens distortion make the true one differ by a fraction of a
+// pixel) and projects in float, so a pixel centre near an outline may go either way: 1 % of the
+// cells that paint mostly foreground may disagree (measured 5–15 of 4500–7800, three seeds).
 // Keeping the voxels whose footprint rectangle was half foreground (the rule before) fails
-// this: 112–164 cells of 3300–6800 disagreed.
+// this: 112–164 cells disagreed (three other seeds, 3300–6800 cells painting mostly foreground).
 TEST(Carve, AVoxelIsKeptWhenMostOfThePixelsItPaintsAreForeground) {
   PIROUETTE_FRESH_SEED(seed);
   std::mt19937_64 rng(seed);
