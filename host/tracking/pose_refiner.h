@@ -34,6 +34,9 @@ class PoseRefiner {
  public:
   PoseRefiner(const body::BodyModel& subject, const vision::AppearanceModel& appearance, const Voxels& voxels,
               RefineOptions options);
+  // The refiner keeps references to the subject and the appearance: temporaries would dangle.
+  PoseRefiner(body::BodyModel&&, const vision::AppearanceModel&, const Voxels&, RefineOptions) = delete;
+  PoseRefiner(const body::BodyModel&, vision::AppearanceModel&&, const Voxels&, RefineOptions) = delete;
 
   // `log_likelihood`, when given, gets L at the returned pose.
   Eigen::VectorXd refine(Eigen::VectorXd pose, double* log_likelihood = nullptr) const;

@@ -65,7 +65,8 @@ TEST(PoseRefiner, AtTheTruthItStaysPut) {
 
 TEST(PoseRefiner, NeedsVoxels) {
   const body::BodyModel& body = body::BodyModel::builtin();
-  EXPECT_THROW(PoseRefiner(body, vision::AppearanceModel::fromLayout(body), Voxels{}, {}), Error);
+  const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
+  EXPECT_THROW(PoseRefiner(body, appearance, Voxels{}, {}), Error);
 }
 
 }  // namespace
