@@ -1,9 +1,13 @@
 // `pirouette hull SEQ --frame N -o hull.ply`: one frame's colour visual hull as a PLY point
 // cloud (and an overlay of it on the cameras); `pirouette bench hull SEQ`: the carve pass
-// timed on the Vulkan backend and on the CPU reference in one run, on the same inputs.
+// timed on the Vulkan backend and on the CPU reference in one run, on the same inputs, and the
+// device time split by dispatch.
 #include <algorithm>
+#include <map>
 #include <memory>
 #include <optional>
+#include <string>
+#include <vector>
 
 #include <fmt/format.h>
 #include <nlohmann/json.hpp>
@@ -98,11 +102,19 @@ void runHull(const GlobalOptions& global, const HullCli& cli) {
 struct Timing {
   double median_ms = 0, device_ms = 0;
   std::size_t voxels = 0, repeats = 0;
+  std::vector<StageTiming> stages;  // each device stage's median, in the carver's order
 };
+
+double median(std::vector<double> values) {
+  std::sort(values.begin(), values.end());
+  return values[values.size() / 2];
+}
 
 Timing timeCarver(carve::VoxelCarver& carver, double seconds) {
   carver.run();  // warm
   std::vector<double> wall, device;
+  std::vector<std::string> names;
+  std::map<std::string, std::vector<double>> stage_ms;
   std::size_t voxels = 0;
   const Stopwatch total;
   while (wall.size() < 5 || total.seconds() < seconds) {
@@ -110,11 +122,17 @@ Timing timeCarver(carve::VoxelCarver& carver, double seconds) {
     voxels = carver.run().voxels.size();
     wall.push_back(watch.seconds() * 1e3);
     const auto timings = carver.timings();
-    device.push_back(timings.empty() ? wall.back() : timings.front().ms);
+    double sum = 0;
+    for (const StageTiming& stage : timings) {
+      if (!stage_ms.count(stage.name)) names.push_back(stage.name);
+      stage_ms[stage.name].push_back(stage.ms);
+      sum += stage.ms;
+    }
+    device.push_back(timings.empty() ? wall.back() : sum);
   }
-  std::sort(wall.begin(), wall.end());
-  std::sort(device.begin(), device.end());
-  return {wall[wall.size() / 2], device[device.size() / 2], voxels, wall.size()};
+  Timing timing{median(wall), median(device), voxels, wall.size(), {}};
+  for (const std::string& name : names) timing.stages.push_back({name, median(stage_ms[name])});
+  return timing;
 }
 
 void runBenchHull(const GlobalOptions& global, const HullCli& cli) {
@@ -137,17 +155,24 @@ void runBenchHull(const GlobalOptions& global, const HullCli& cli) {
                            {"foreground", observation.foreground}};
   const Timing cpu_timing = timeCarver(cpu, cli.seconds);
   report["cpu"] = {{"median_ms", cpu_timing.median_ms}, {"voxels", cpu_timing.voxels}, {"runs", cpu_timing.repeats}};
-  std::optional<Timing> vulkan_timing;
+  std::optional<Timing> vulkan_timing, dispatch_timing;
   try {
     const gpu::Backend backend = gpu::Backend::open(gpu::BackendKind::kVulkan, contextOptions(global));
     carve::CarveVulkan vulkan(backend.context());
     vulkan.setInputs(cpu.params(), cpu.cameras(), cpu.pixels(), cpu.background());
     vulkan_timing = timeCarver(vulkan, cli.seconds);
+    // Then where the device time goes, dispatch by dispatch (a second timing: the timestamps
+    // between dispatches are not free).
+    vulkan.timeEachDispatch(true);
+    dispatch_timing = timeCarver(vulkan, std::min(cli.seconds, 1.0));
+    nlohmann::ordered_json dispatches;
+    for (const StageTiming& stage : dispatch_timing->stages) dispatches[stage.name] = stage.ms;
     report["vulkan"] = {{"median_ms", vulkan_timing->median_ms},
                         {"device_ms", vulkan_timing->device_ms},
                         {"voxels", vulkan_timing->voxels},
                         {"runs", vulkan_timing->repeats},
                         {"dispatches_per_frame", vulkan.dispatchesPerFrame()},
+                        {"device_ms_per_dispatch", dispatches},
                         {"device", backend.context()->info().name}};
     report["cpu_over_vulkan_ms"] = cpu_timing.median_ms / vulkan_timing->median_ms;
   } catch (const gpu::Unavailable& e) {
@@ -165,6 +190,9 @@ void runBenchHull(const GlobalOptions& global, const HullCli& cli) {
     fmt::print("  vulkan  {:>9.2f} ms per frame  {} voxels  ({:.2f} ms on the device, {} dispatches, {} runs)\n",
                vulkan_timing->median_ms, vulkan_timing->voxels, vulkan_timing->device_ms,
                report["vulkan"]["dispatches_per_frame"].get<int>(), vulkan_timing->repeats);
+    std::string split;
+    for (const StageTiming& stage : dispatch_timing->stages) split += fmt::format("{}{} {:.2f}", split.empty() ? "" : ", ", stage.name, stage.ms);
+    fmt::print("          device ms per dispatch (medians, timed apart): {}\n", split);
   } else {
     fmt::print("  vulkan  unavailable: {}\n", report["vulkan"]["unavailable"].get<std::string>());
   }

@@ -80,17 +80,26 @@ CarveResult CarveVulkan::evaluate() {
   std::uint32_t columns = 1, rows = 1;
   for (const CarveCamera& camera : cameras_) columns = std::max(columns, camera.window.z), rows = std::max(rows, camera.window.w);
   const auto groups = [](std::uint32_t n) { return (n + CARVE_GROUP_SIZE - 1) / CARVE_GROUP_SIZE; };
+  // Each dispatch's own stage when timing each one (the barrier before a dispatch stays in the
+  // stage before it).
+  const auto next_stage = [&](const std::string& name) {
+    if (!time_each_dispatch_) return;
+    batch_.endStage();
+    batch_.beginStage(name);
+  };
   batch_.begin();
-  batch_.beginStage("carve");
+  batch_.beginStage(time_each_dispatch_ ? "classify" : "carve");
   CarveParams params = params_;
   params.mode = CARVE_MODE_CLASSIFY;
   batch_.dispatch(pipeline_, gpu::CommandBatch::bytesOf(params), groups(columns), static_cast<std::uint32_t>(cameras_.size()));
   batch_.barrier();
+  next_stage("sum rows");
   params.mode = CARVE_MODE_SUM_ROWS;
   batch_.dispatch(pipeline_, gpu::CommandBatch::bytesOf(params), groups(rows + 1), static_cast<std::uint32_t>(cameras_.size()));
   params.mode = CARVE_MODE_TEST;
   for (std::uint32_t level = 0; level <= levels; ++level) {
     batch_.barrier();
+    next_stage(fmt::format("level {}", level));
     params.level = level;
     if (level == 0)
       batch_.dispatch(pipeline_, gpu::CommandBatch::bytesOf(params), groups(blocks));

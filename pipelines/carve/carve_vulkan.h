@@ -20,7 +20,11 @@ class CarveVulkan final : public VoxelCarver {
   explicit CarveVulkan(std::shared_ptr<const gpu::Context> context);
 
   std::string name() const override { return "vulkan"; }
+  // One stage, "carve", for the whole chain; or, with timeEachDispatch(true), one per dispatch
+  // ("classify", "sum rows", "level 0", …): where the time goes, at the price of a timestamp
+  // pair per dispatch (`bench hull` shows both).
   std::vector<StageTiming> timings() const override { return batch_.stageTimings(); }
+  void timeEachDispatch(bool each) { time_each_dispatch_ = each; }
   int dispatchesPerFrame() const { return 3 + static_cast<int>(params_.coarse_dims.w); }
 
  protected:
@@ -42,6 +46,7 @@ class CarveVulkan final : public VoxelCarver {
   gpu::ComputePipeline pipeline_;
   gpu::CommandBatch batch_;
   std::optional<Buffers> buffers_;
+  bool time_each_dispatch_ = false;
 };
 
 }  // namespace pirouette::carve

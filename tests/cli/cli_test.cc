@@ -210,6 +210,20 @@ TEST(CliHull, CarvesARenderedFrameIntoAPly) {
   EXPECT_EQ(header.rfind("ply\nformat binary_little_endian 1.0\n", 0), 0u) << header;
   EXPECT_EQ(header.find("element vertex 0\n"), std::string::npos) << "an empty hull";
   EXPECT_TRUE(std::filesystem::exists(dir / "hull.png"));
+  // bench hull: both backends in one report, the same hull (up to ties), the device time split
+  // by dispatch.
+  const auto bench = runCli("bench hull " + seq.string() + " --frame 1 --voxel 0.04 --seconds 0.05 --json");
+  ASSERT_EQ(bench.exit_code, 0) << bench.err;
+  const auto report = nlohmann::json::parse(bench.out);
+  const auto& vulkan = report["vulkan"];
+  EXPECT_GT(report["cpu"]["median_ms"].get<double>(), 0.0);
+  EXPECT_GT(vulkan["device_ms"].get<double>(), 0.0);
+  EXPECT_NEAR(vulkan["voxels"].get<double>(), report["cpu"]["voxels"].get<double>(), 0.01 * report["cpu"]["voxels"].get<double>());
+  const auto& dispatches = vulkan["device_ms_per_dispatch"];
+  EXPECT_EQ(dispatches.size(), vulkan["dispatches_per_frame"].get<std::size_t>()) << dispatches.dump();
+  for (const std::string name : {std::string("classify"), std::string("sum rows"), std::string("level 0"),
+                                 "level " + std::to_string(report["levels"].get<int>())})
+    EXPECT_TRUE(dispatches.contains(name)) << name << " in " << dispatches.dump();
   const auto bad = runCli("hull " + seq.string() + " --frame 99 -o " + ply.string());
   EXPECT_EQ(bad.exit_code, 1);
   EXPECT_NE(bad.err.find("frame 99: the sequence has frames 0.."), std::string::npos) << bad.err;
