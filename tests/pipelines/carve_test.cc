@@ -85,6 +85,22 @@ cv::Mat noiseImage(int width, int height) {
   return image;
 }
 
+// One frame of random inputs: per camera a noise image and the silhouettes of the same random
+// balls plus that camera's clutter.
+struct RandomFrame {
+  std::vector<cv::Mat> images, masks;
+};
+
+RandomFrame randomFrame(const std::vector<vision::Camera>& cameras, std::mt19937_64& rng) {
+  const std::vector<Ball> balls = randomBalls(rng);
+  RandomFrame frame;
+  for (const auto& camera : cameras) {
+    frame.images.push_back(noiseImage(camera.width, camera.height));
+    frame.masks.push_back(blobMask(camera, balls, rng));
+  }
+  return frame;
+}
+
 bool sameColour(const Voxel& a, const Voxel& b) { return a.colour == b.colour; }
 std::uint32_t cellOf(const Voxel& v) { return v.cell; }
 
@@ -99,16 +115,11 @@ TEST_F(CarveParity, SilhouettesGiveTheSameVoxels) {
   for (int trial = 0; trial < 3; ++trial) {
     const auto cameras = ringOfCameras(4, 160 + 40 * trial, 120 + 30 * trial, rng);
     const CarveGrid grid = CarveGrid::fit(kVolume, 0.04 / (1 + trial % 2));
-    const std::vector<Ball> balls = randomBalls(rng);
-    std::vector<cv::Mat> images, masks;
-    for (const auto& camera : cameras) {
-      images.push_back(noiseImage(camera.width, camera.height));
-      masks.push_back(blobMask(camera, balls, rng));
-    }
+    const RandomFrame frame = randomFrame(cameras, rng);
     cpu.configure(cameras, grid, nullptr);
     vulkan.configure(cameras, grid, nullptr);
-    const CarveResult reference = cpu.carve(images, masks);
-    const CarveResult actual = vulkan.carve(images, masks);
+    const CarveResult reference = cpu.carve(frame.images, frame.masks);
+    const CarveResult actual = vulkan.carve(frame.images, frame.masks);
     EXPECT_GT(reference.voxels.size(), 50u) << "the inputs leave something to compare";
     EXPECT_FALSE(reference.overflow);
     EXPECT_FALSE(actual.overflow);
@@ -455,16 +466,12 @@ TEST(Carve, AVoxelIsKeptWhenMostOfThePixelsItPaintsAreForeground) {
   cv::theRNG().state = seed;
   const auto cameras = ringOfCameras(4, 640, 480, rng);
   const CarveGrid grid = CarveGrid::fit(kVolume, 0.04);
-  const std::vector<Ball> balls = randomBalls(rng);
-  std::vector<cv::Mat> images, masks;
-  for (const auto& camera : cameras) {
-    images.push_back(noiseImage(camera.width, camera.height));
-    masks.push_back(blobMask(camera, balls, rng));
-  }
+  const RandomFrame frame = randomFrame(cameras, rng);
+  const std::vector<cv::Mat>& masks = frame.masks;
   CarveCpu carver;
   carver.configure(cameras, grid, nullptr);
   std::set<std::uint32_t> kept;
-  for (const Voxel& voxel : carver.carve(images, masks).voxels) kept.insert(voxel.cell);
+  for (const Voxel& voxel : carver.carve(frame.images, masks).voxels) kept.insert(voxel.cell);
   // 0: paints mostly foreground in every camera, 1: not, 2: paints no pixel in some camera.
   auto verdict = [&](std::uint32_t cell) {
     const Eigen::Vector3d centre = grid.centre(cell);
