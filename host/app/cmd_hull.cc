@@ -165,7 +165,7 @@ void runBenchHull(const GlobalOptions& global, const HullCli& cli) {
     // between dispatches are not free).
     vulkan.timeEachDispatch(true);
     dispatch_timing = timeCarver(vulkan, std::min(cli.seconds, 1.0));
-    nlohmann::ordered_json dispatches;
+    nlohmann::ordered_json dispatches = nlohmann::ordered_json::object();
     for (const StageTiming& stage : dispatch_timing->stages) dispatches[stage.name] = stage.ms;
     report["vulkan"] = {{"median_ms", vulkan_timing->median_ms},
                         {"device_ms", vulkan_timing->device_ms},

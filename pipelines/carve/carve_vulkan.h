@@ -22,7 +22,10 @@ class CarveVulkan final : public VoxelCarver {
   std::string name() const override { return "vulkan"; }
   // One stage, "carve", for the whole chain; or, with timeEachDispatch(true), one per dispatch
   // ("classify", "sum rows", "level 0", …): where the time goes, at the price of a timestamp
-  // pair per dispatch (`bench hull` shows both).
+  // pair per dispatch (`bench hull` shows both). A stage's start is a top-of-pipe timestamp, so
+  // on a device that overlaps dispatches a stage may include waiting for the one before (an
+  // upper bound); lavapipe runs them in order. Bench only: the track session's stage map would
+  // get one entry per dispatch.
   std::vector<StageTiming> timings() const override { return batch_.stageTimings(); }
   void timeEachDispatch(bool each) { time_each_dispatch_ = each; }
   int dispatchesPerFrame() const { return 3 + static_cast<int>(params_.coarse_dims.w); }
