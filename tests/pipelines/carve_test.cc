@@ -129,6 +129,30 @@ TEST_F(CarveParity, SilhouettesGiveTheSameVoxels) {
   }
 }
 
+// Cameras level with the volume's middle, looking along the grid's axes: every edge of a voxel
+// along the image's x axis projects level (a half-edge with no vertical extent, which the
+// finest level's painted-pixel count treats apart), and many lattice points fall on pixel
+// rows. The backends still keep the same voxels.
+TEST_F(CarveParity, CamerasAlignedWithTheGridGiveTheSameVoxels) {
+  PIROUETTE_FRESH_SEED(seed);
+  std::mt19937_64 rng(seed);
+  cv::theRNG().state = seed;
+  std::vector<vision::Camera> cameras;
+  for (const Eigen::Vector3d eye : {Eigen::Vector3d(0, -4.5, 1), Eigen::Vector3d(4.5, 0, 1), Eigen::Vector3d(0, 4.5, 1),
+                                    Eigen::Vector3d(-4.5, 0, 1)})
+    cameras.push_back(vision::lookAtCamera("c" + std::to_string(cameras.size()), eye, {0, 0, 1}, 320, 240, 1.0));
+  const CarveGrid grid = CarveGrid::fit(kVolume, 0.04);
+  const RandomFrame frame = randomFrame(cameras, rng);
+  CarveCpu cpu;
+  CarveVulkan vulkan(sharedContext());
+  cpu.configure(cameras, grid, nullptr);
+  vulkan.configure(cameras, grid, nullptr);
+  const CarveResult reference = cpu.carve(frame.images, frame.masks);
+  EXPECT_GT(reference.voxels.size(), 50u) << "the inputs leave something to compare";
+  EXPECT_TRUE(testing::matchesReferenceSet<Voxel>(reference.voxels, vulkan.carve(frame.images, frame.masks).voxels, cellOf,
+                                                  sameColour, 0.005));
+}
+
 TEST_F(CarveParity, BackgroundModelGivesTheSameVoxels) {
   PIROUETTE_FRESH_SEED(seed);
   std::mt19937_64 rng(seed);
