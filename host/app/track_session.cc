@@ -133,6 +133,8 @@ io::TrackFrame TrackSession::estimate(int frame, const carve::CarveResult& hull,
   out.cluster = estimate.cluster;
   out.vlmm_state = estimate.state;
   out.log_likelihood = estimate.log_likelihood;
+  out.fit_gain = estimate.fit_gain;
+  out.divergence = estimate.divergence;
   out.lost = estimate.lost;
   out.recovered = estimate.recovered;
   out.effective_particles = estimate.effective_particles;

@@ -74,6 +74,8 @@ Json frameJson(const TrackFrame& frame, const std::vector<std::string>& names) {
           {"cluster", frame.cluster},
           {"vlmm_state", frame.vlmm_state},
           {"log_likelihood", frame.log_likelihood},  // NaN is written as null
+          {"fit_gain", frame.fit_gain},
+          {"divergence", frame.divergence},
           {"lost", frame.lost},
           {"recovered", frame.recovered},
           {"effective_particles", frame.effective_particles},
@@ -255,6 +257,8 @@ TrackFrame frameOf(const Json& object, std::vector<std::string>& names, const Pl
   frame.cluster = optionalInteger<int>(object, "cluster", -1, at);
   frame.vlmm_state = optionalInteger<int>(object, "vlmm_state", -1, at);
   frame.log_likelihood = optionalNumber(object, "log_likelihood", at);
+  frame.fit_gain = optionalNumber(object, "fit_gain", at);
+  frame.divergence = optionalNumber(object, "divergence", at);
   frame.lost = optionalFlag(object, "lost", at);
   frame.recovered = optionalFlag(object, "recovered", at);
   frame.effective_particles = optionalNumber(object, "effective_particles", at);

@@ -34,6 +34,11 @@ struct TrackFrame {
   int cluster = -1;                     // behaviour-model cluster of the estimate; -1: none
   int vlmm_state = -1;                  // VLMM state of the estimate; -1: none
   double log_likelihood = std::numeric_limits<double>::quiet_NaN();  // blob fit, per voxel
+  // The failure test's statistics (tracking::FrameEstimate): the blob fit's gain over one
+  // Gaussian, nats per voxel (the search's on a frame that searched), and D_KL(F‖G) of the
+  // frame's tracking fit (NaN on a frame that only searched).
+  double fit_gain = std::numeric_limits<double>::quiet_NaN();
+  double divergence = std::numeric_limits<double>::quiet_NaN();
   bool lost = false;
   bool recovered = false;  // the recovery search ran on this frame and took hold
   double effective_particles = std::numeric_limits<double>::quiet_NaN();

@@ -291,6 +291,7 @@ FrameEstimate Tracker::step(const Voxels& voxels) {
     out.observed = fit.blobs;
     out.log_likelihood = fit.log_likelihood;
     out.fit_gain = fit.gain;
+    out.divergence = fit.divergence;
     out.timings.push_back({"blob_em", watch.lap() * 1e3});
     if (const std::string reason = observer_.lostReason(fit); !reason.empty()) {
       out.lost = true;

@@ -26,6 +26,7 @@
 // then refined by articulated EM on the frame's voxels, and a share of the particles moved
 // onto it (refine_estimate; the paper stops at the mean).
 #include <cstdint>
+#include <limits>
 #include <memory>
 #include <vector>
 
@@ -75,6 +76,9 @@ struct FrameEstimate {
   Eigen::VectorXd pose;
   int cluster = -1, state = -1;
   double fit_gain = 0;         // the failure test's statistic, nats per voxel
+  // The failure test's other statistic: D_KL(F_h‖G_h) of the tracking fit's chosen start
+  // (BlobFit::divergence); NaN on a frame that only searched (the first, or after a loss).
+  double divergence = std::numeric_limits<double>::quiet_NaN();
   double log_likelihood = 0;   // the best fit's, per voxel
   bool lost = false;
   bool recovered = false;

@@ -79,6 +79,8 @@ TrackFrame trackFrame(const body::BodyModel& model, int index, Rng& rng) {
   frame.cluster = index % 3 == 0 ? -1 : 7 * index;
   frame.vlmm_state = 100 + index;
   frame.log_likelihood = index == 1 ? kNaN : rng.uniform(-8, -1);
+  frame.fit_gain = rng.uniform(0, 4);
+  frame.divergence = index == 0 ? kNaN : rng.uniform(0, 5);
   frame.lost = index == 2;
   frame.recovered = index == 3;
   frame.effective_particles = rng.uniform(1, 1000);
@@ -107,6 +109,8 @@ void expectSameFrame(const TrackFrame& actual, const TrackFrame& expected) {
   EXPECT_EQ(actual.cluster, expected.cluster);
   EXPECT_EQ(actual.vlmm_state, expected.vlmm_state);
   expectSame(actual.log_likelihood, expected.log_likelihood, "log_likelihood");
+  expectSame(actual.fit_gain, expected.fit_gain, "fit_gain");
+  expectSame(actual.divergence, expected.divergence, "divergence");
   EXPECT_EQ(actual.lost, expected.lost);
   EXPECT_EQ(actual.recovered, expected.recovered);
   expectSame(actual.effective_particles, expected.effective_particles, "effective_particles");
