@@ -133,7 +133,7 @@ ivec2 outlineSpan(Outline o, int y, int x0, int x1) {
 // paintedPixels counts them; when it paints none, the rectangle's (`rect_foreground` of
 // `rect_area` pixels). Measured on lavapipe: deciding from the painted pixels' count first and
 // reading the table only when that leaves it open is no faster; an early return for a level
-// half-edge in outlineSpan (instead of the selects) made the finest level ~40 % slower.
+// half-edge in outlineSpan (instead of the selects) made the whole carve 40–50 % slower.
 bool paintsMostlyForeground(CarveCamera camera, vec2 corners[8], ivec4 rect, uint rect_foreground, uint rect_area) {
   const Outline outline = outlineOf(corners);
   uint painted = 0u, foreground = 0u;

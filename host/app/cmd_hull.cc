@@ -14,6 +14,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "app/bench_timing.h"
 #include "app/commands.h"
 #include "core/error.h"
 #include "core/timer.h"
@@ -104,11 +105,6 @@ struct Timing {
   std::size_t voxels = 0, repeats = 0;
   std::vector<StageTiming> stages;  // each device stage's median, in the carver's order
 };
-
-double median(std::vector<double> values) {
-  std::sort(values.begin(), values.end());
-  return values[values.size() / 2];
-}
 
 Timing timeCarver(carve::VoxelCarver& carver, double seconds) {
   carver.run();  // warm
