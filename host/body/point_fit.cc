@@ -26,7 +26,10 @@ Eigen::VectorXd PointFitter::residual(const Eigen::VectorXd& q, const std::vecto
 }
 
 Eigen::VectorXd PointFitter::solve(Eigen::VectorXd q, const std::vector<Eigen::Vector3d>& targets, int max_iterations,
-                                   std::span<const Eigen::Matrix3d> weights) const {
+                                   std::span<const Eigen::Matrix3d> weights, std::span<const int> held) const {
+  for (const int index : held) {
+    if (index < 0 || index >= q.size()) throw Error("point fit: a held pose entry out of range");
+  }
   q = q.cwiseMax(lower_).cwiseMin(upper_);
   Eigen::VectorXd r = residual(q, targets, weights);
   double cost = r.squaredNorm();
@@ -39,6 +42,7 @@ Eigen::VectorXd PointFitter::solve(Eigen::VectorXd q, const std::vector<Eigen::V
         rows = weights[i] * rows;
       }
     }
+    for (const int index : held) j.col(index).setZero();  // no gradient: the step leaves it
     const Eigen::MatrixXd h = j.transpose() * j;
     const Eigen::VectorXd g = j.transpose() * r;
     bool improved = false;

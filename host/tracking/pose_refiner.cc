@@ -20,10 +20,19 @@ struct PoseRefiner::Placed {
   std::vector<double> log_weight;  // −½ ln|2πΣ_j(q)| (the weight's and the colour's shares are in colour_terms_)
 };
 
+std::vector<int> leanEntries(const body::BodyModel& body) {
+  std::vector<int> entries = {body.poseIndex("root.pitch"), body.poseIndex("root.roll")};
+  for (int segment = body.findSegment("head"); segment >= 0; segment = body.segments()[segment].parent) {
+    for (const int dof : body.segments()[segment].dofs) entries.push_back(body::kRootDofs + dof);
+  }
+  return entries;
+}
+
 PoseRefiner::PoseRefiner(const body::BodyModel& subject, const vision::AppearanceModel& appearance, const Voxels& voxels,
                          RefineOptions options)
     : subject_(subject), appearance_(appearance), options_(options) {
   if (voxels.size() == 0) throw Error("pose refinement needs voxels");
+  if (!appearance_.learned()) held_ = leanEntries(subject_);
   const std::size_t stride = std::max<std::size_t>(1, voxels.size() / std::max(options_.max_voxels, 1));
   Eigen::Vector3d lo = Eigen::Vector3d::Constant(INFINITY), hi = -lo;
   for (std::size_t i = 0; i < voxels.size(); i += stride) {
@@ -115,7 +124,7 @@ Eigen::VectorXd PoseRefiner::refine(Eigen::VectorXd pose, double* log_likelihood
       targets.push_back(current.counts[j] > 0 ? current.means[j] : current.placed.blobs[j].shape.mean);
       weights.push_back(std::sqrt(current.counts[j]) * current.placed.space[j].whitening);
     }
-    const Eigen::VectorXd step = fitter.solve(pose, targets, options_.steps, weights) - pose;
+    const Eigen::VectorXd step = fitter.solve(pose, targets, options_.steps, weights, held_) - pose;
     Eigen::VectorXd best = pose;
     std::optional<Expected> best_expected;
     for (double stretch = 1; stretch <= 4; stretch *= 2) {

@@ -13,6 +13,16 @@
 // a 10 cm offset per round), the step is stretched ×2, ×4 while L grows (monotone: ×1 is
 // kept unless a longer step is better). CPU, on at most `max_voxels` of the frame's voxels
 // taken evenly.
+//
+// With the body file's layout (an appearance not learned yet) the lean stays as the pose has it:
+// root pitch and roll, and the DOFs of the spine (the segments from the root to the head). The
+// layout centres every blob on its bone, and it cannot tell a lean from where a torso's volume
+// lies around the spine. Measured on the studio's test phrase: the appearance learned at the true
+// poses puts the abdomen's blob 4.6 cm and the pelvis's 2 cm in front of the spine; with the lean
+// free, the layout's optimum there tilted the pelvis ~22° forward with the spine bent back to its
+// bound, and the tracker found that pose at frame 0, learned its appearance there and kept the
+// tilt (the abdomen joint 60 mm off all along; 36 mm with the lean held). Once learned, the
+// appearance has the volume where it lies, and the lean is refined with everything else.
 #include <vector>
 
 #include <Eigen/Core>
@@ -55,6 +65,11 @@ class PoseRefiner {
   std::vector<Eigen::Vector3d> positions_, colours_;
   std::vector<double> colour_terms_;  // voxel i, blob j at i·blobs + j: ln π_j + ln N(c_i; ν_j, Λ_j), π with the outliers' share out
   double log_outlier_ = 0;
+  std::vector<int> held_;  // pose entries the refinement leaves: the lean, while the appearance is the layout
 };
+
+// The pose entries of the lean: root pitch and roll, and the DOFs of the segments from the root
+// to the one named "head" (none beyond the root's when the model has no head).
+std::vector<int> leanEntries(const body::BodyModel& body);
 
 }  // namespace pirouette::tracking

@@ -63,6 +63,46 @@ TEST(PoseRefiner, AtTheTruthItStaysPut) {
   EXPECT_LT((refiner.refine(truth).head<3>() - truth.head<3>()).norm(), 0.01);
 }
 
+// The layout cannot tell a lean from where the torso's volume lies, so with it the refinement
+// keeps the start's lean; a learned appearance refines it with the rest.
+TEST(PoseRefiner, TheLayoutLeavesTheLeanAndALearnedAppearanceRefinesIt) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const vision::AppearanceModel layout = vision::AppearanceModel::fromLayout(body);
+  Eigen::VectorXd truth = body.restPose();
+  truth.head<4>() << 0.1, -0.2, 0.95, 0.4;
+  truth[body::kRootDofs + 12] = 0.5;  // arms out, as above
+  const Voxels voxels = testing::drawBodyVoxels(body, layout, truth, 20000, 0.05, rng);
+  const std::vector<int> lean = leanEntries(body);
+  ASSERT_EQ(lean, (std::vector<int>{4, 5, body.poseIndex("abdomen.flex")}));
+  Eigen::VectorXd start = truth;
+  start[4] += 0.3;    // pitched forward,
+  start[5] -= 0.2;    // rolled,
+  start[6] += 0.4;    // the spine bent
+  start[0] += 0.03;   // and moved
+  RefineOptions options;
+  options.rounds = 40;
+  options.max_voxels = 20000;
+  const PoseRefiner with_layout(body, layout, voxels, options);
+  const Eigen::VectorXd kept = with_layout.refine(start);
+  for (const int index : lean) EXPECT_EQ(kept[index], start[index]) << body.poseName(index);
+  EXPECT_GT(with_layout.logLikelihood(kept), with_layout.logLikelihood(start) + 0.05) << "the rest is refined";
+  // The same blobs, learned (one step at the true pose, the fits being the blobs placed there).
+  vision::AppearanceModel learned = layout;
+  learned.learn(body, {body::forwardKinematics(body, truth)}, {layout.place(body::forwardKinematics(body, truth))});
+  ASSERT_TRUE(learned.learned());
+  const Eigen::VectorXd refined = PoseRefiner(body, learned, voxels, options).refine(start);
+  // Every entry nearer the truth, and the torso above the spine (pitch + flex, one axis here)
+  // where it should be. Even at the generating blobs the pelvis' own tilt is weakly told: over
+  // 60 runs the optimum of these draws had it up to 0.17 rad off, the spine bent back by as much,
+  // while pitch + flex stayed within 0.035 of the truth and the roll within 0.02.
+  for (const int index : lean)
+    EXPECT_LT(std::abs(refined[index] - truth[index]), std::abs(start[index] - truth[index])) << body.poseName(index);
+  EXPECT_NEAR(refined[4] + refined[6], truth[4] + truth[6], 0.1);
+  EXPECT_NEAR(refined[5], truth[5], 0.1);
+}
+
 TEST(PoseRefiner, NeedsVoxels) {
   const body::BodyModel& body = body::BodyModel::builtin();
   const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
