@@ -14,6 +14,10 @@
 
 namespace pirouette::tracking {
 
+namespace {
+constexpr double kLogNegligible = -30.0;
+}  // namespace
+
 struct PoseRefiner::Placed {
   std::vector<Blob> blobs;
   std::vector<WhitenedGaussian3> space;
@@ -83,7 +87,9 @@ double PoseRefiner::expect(const Placed& placed, std::vector<Eigen::Vector3d>* m
       top = std::max(top, p[j]);
     }
     double sum = std::exp(log_outlier_ - top);
-    for (std::size_t j = 0; j < blobs; ++j) sum += p[j] = std::exp(p[j] - top);  // log → scaled density
+    // log → scaled density; a term 30 nats under the largest adds under 1e-13 to the sum and to
+    // any statistic, so it is dropped without its exponential (most blobs are far from a voxel).
+    for (std::size_t j = 0; j < blobs; ++j) sum += p[j] = p[j] - top > kLogNegligible ? std::exp(p[j] - top) : 0.0;
     total += top + std::log(sum);
     if (!means) continue;
     for (std::size_t j = 0; j < blobs; ++j) {
