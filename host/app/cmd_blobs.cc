@@ -15,7 +15,8 @@
 // With --refine every frame's given pose is also refined by articulated EM (the tracker's
 // tracking/pose_refiner.h) with the appearance: how far the likelihood's optimum lies from the
 // given pose, per joint and as the joints' mean offset (a bias of the appearance model shows
-// as an offset at the true poses); the line then ends with refine_joint_shift_mm_avg=… and
+// as an offset at the true poses; with the layout, --learn-frames 0, the refinement holds the
+// lean as the tracker's does); the line then ends with refine_joint_shift_mm_avg=… and
 // refine_offset_mm=x,y,z.
 #include <algorithm>
 #include <cmath>

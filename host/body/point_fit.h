@@ -19,7 +19,8 @@ class PointFitter {
 
   // From q, at most `max_iterations` accepted or rejected LM steps; stops when a step gains
   // less than a billionth of the cost. `weights`: empty, or one per point. The pose entries
-  // listed in `held` stay as q has them.
+  // listed in `held` stay as q has them (even outside their bounds); throws Error for an index
+  // outside the pose.
   Eigen::VectorXd solve(Eigen::VectorXd q, const std::vector<Eigen::Vector3d>& targets, int max_iterations,
                         std::span<const Eigen::Matrix3d> weights = {}, std::span<const int> held = {}) const;
   Eigen::VectorXd residual(const Eigen::VectorXd& q, const std::vector<Eigen::Vector3d>& targets,

@@ -87,9 +87,13 @@ double PoseRefiner::expect(const Placed& placed, std::vector<Eigen::Vector3d>* m
       top = std::max(top, p[j]);
     }
     double sum = std::exp(log_outlier_ - top);
-    // log → scaled density; a term 30 nats under the largest adds under 1e-13 to the sum and to
-    // any statistic, so it is dropped without its exponential (most blobs are far from a voxel).
-    for (std::size_t j = 0; j < blobs; ++j) sum += p[j] = p[j] - top > kLogNegligible ? std::exp(p[j] - top) : 0.0;
+    // log → scaled density. A term 30 nats under the largest is < 1e-13 of the sum (which is ≥ 1),
+    // so it is dropped without its exponential: most blobs are far from a voxel. (A NaN still
+    // goes through the exponential and shows in L.)
+    for (std::size_t j = 0; j < blobs; ++j) {
+      const double below_top = p[j] - top;
+      sum += p[j] = below_top < kLogNegligible ? 0.0 : std::exp(below_top);
+    }
     total += top + std::log(sum);
     if (!means) continue;
     for (std::size_t j = 0; j < blobs; ++j) {
@@ -122,6 +126,9 @@ Eigen::VectorXd PoseRefiner::refine(Eigen::VectorXd pose, double* log_likelihood
     return e;
   };
   Expected current = expectAt(pose);
+  // The held entries are their own bounds (pose_refiner.h: the lean, with the layout).
+  Eigen::VectorXd lower = subject_.lowerBounds(), upper = subject_.upperBounds();
+  for (const int index : held_) lower[index] = upper[index] = pose[index];
   for (int round = 0; round < options_.rounds; ++round) {
     std::vector<Eigen::Vector3d> targets;
     std::vector<Eigen::Matrix3d> weights;
@@ -134,8 +141,7 @@ Eigen::VectorXd PoseRefiner::refine(Eigen::VectorXd pose, double* log_likelihood
     Eigen::VectorXd best = pose;
     std::optional<Expected> best_expected;
     for (double stretch = 1; stretch <= 4; stretch *= 2) {
-      const Eigen::VectorXd candidate =
-          (pose + stretch * step).cwiseMax(subject_.lowerBounds()).cwiseMin(subject_.upperBounds());
+      const Eigen::VectorXd candidate = (pose + stretch * step).cwiseMax(lower).cwiseMin(upper);
       Expected e = expectAt(candidate);
       if (e.score <= (best_expected ? best_expected->score : current.score)) break;
       best = candidate;

@@ -15,9 +15,9 @@
 // taken evenly.
 //
 // With the body file's layout (an appearance not learned yet) the lean stays as the pose has it:
-// root pitch and roll, and the DOFs of the spine (the segments from the root to the head). The
-// layout centres every blob on its bone, and it cannot tell a lean from where a torso's volume
-// lies around the spine. Measured on the studio's test phrase: the appearance learned at the true
+// root pitch and roll, and the DOFs of the spine (the segments from the root to the head), even
+// outside their bounds. The layout centres every blob on its bone, and it cannot tell a lean,
+// forward or sideways, from where a torso's volume lies around the spine. Measured on the studio's test phrase: the appearance learned at the true
 // poses puts the abdomen's blob 4.6 cm and the pelvis's 2 cm in front of the spine; with the lean
 // free, the layout's optimum there tilted the pelvis ~22° forward with the spine bent back to its
 // bound, and the tracker found that pose at frame 0, learned its appearance there and kept the

@@ -68,7 +68,7 @@ struct TrackerOptions {
   double estimate_share = 0.1;
   double survival = 0.1;        // ρ: tempered weights keep ρ·N effective particles
   double max_beta = 200;
-  int appearance_frames = 8;    // frames collected before the appearance is learned; 0: never
+  int appearance_frames = 8;    // frames collected before the appearance is learned; 0: never (the refinement then holds the lean all along, pose_refiner.h)
   std::uint64_t seed = 1;
 };
 

@@ -27,9 +27,10 @@
 // between two buffers made every blob load per-invocation, and mix() instead of ?: in the loops.
 // Three blobs per invocation instead of two: 24 blobs fit one SIMD group of 8 invocations, not
 // two, and the default fit went from 34–37 to 28 ms, 17 blobs on 2500 voxels from 8.9 to 6.6.)
-// What did not pay, measured on the bench's default fit (4 × 24 blobs, 12 000 voxels): leaving
-// out blobs by an if does not save their cost (a `continue` on every other blob took the E-step
-// from 3.9 to 3.4 ms, the loop over half of them to 2.3), so a cull must shorten the loop itself;
+// What did not pay, measured on the bench's default fit (4 × 24 blobs, 12 000 voxels; 50 ms when
+// measured): leaving out blobs by an if saves a third of what leaving them out of the loop does
+// (a `continue` on every other blob took the E-step from 3.9 to 3.4 ms, the loop over half of
+// them to 2.3), so a cull must shorten the loop itself;
 // the statistics' cost is mostly their voxel loads, paid once per subgroup (one blob per
 // invocation over three subgroups, with 512-voxel tiles and a cull per hypothesis, took the fit
 // from 50 to 96 ms, its statistics ~3× as long); lanes as voxels with a subgroupAdd per blob, with

@@ -72,30 +72,45 @@ TEST(PointFit, WeightsSetHowMuchEachTargetCounts) {
   EXPECT_THROW(fitter.solve(model.restPose(), {targets[0]}, 5), Error);
 }
 
-// Held entries keep the start's values; the others still fit the targets as well as they can
-// (here exactly: the targets come from a pose that differs only where the fit is free).
+// Held entries keep the start's values, even outside their bounds; the others still fit the
+// targets as well as they can.
 TEST(PointFit, HeldEntriesStayWhereTheStartHasThem) {
   PIROUETTE_FRESH_SEED(seed);
   Rng rng(seed);
   const BodyModel& model = BodyModel::builtin();
   const auto points = jointsEndsAndOffsets(model);
-  const std::vector<int> held = {4, 5, kRootDofs};  // root pitch and roll, the first joint DOF
+  const int spine = model.poseIndex("abdomen.flex");
+  const std::vector<int> held = {4, 5, spine};  // root pitch and roll, the spine's flex
   Eigen::VectorXd start = model.restPose();
   start.head<3>() << 0.2, -0.3, 0.9;
   for (const int index : held) start[index] = rng.uniform(-0.25, 0.25);
-  Eigen::VectorXd truth = start;
-  truth.head<3>() += Eigen::Vector3d(0.05, 0.05, -0.05);
-  truth[3] += 0.3;
-  truth[kRootDofs + 5] += 0.3;
   const PointFitter fitter(model, points);
-  const Eigen::VectorXd fitted = fitter.solve(start, positions(model, truth, points), 100, {}, held);
+  // Targets from a pose that differs only where the fit is free: reached exactly.
+  Eigen::VectorXd reachable = start;
+  reachable.head<3>() += Eigen::Vector3d(0.05, 0.05, -0.05);
+  reachable[3] += 0.3;
+  reachable[kRootDofs + 5] += 0.3;
+  const Eigen::VectorXd fitted = fitter.solve(start, positions(model, reachable, points), 100, {}, held);
   for (const int index : held) EXPECT_EQ(fitted[index], start[index]) << "entry " << index;
-  const auto got = positions(model, fitted, points), want = positions(model, truth, points);
+  const auto got = positions(model, fitted, points), want = positions(model, reachable, points);
   for (std::size_t i = 0; i < points.size(); ++i) EXPECT_LT((got[i] - want[i]).norm(), 1e-4) << "point " << i;
-  // Free, the same fit moves them.
-  const Eigen::VectorXd free = fitter.solve(start, positions(model, model.restPose(), points), 100);
-  EXPECT_GT(std::abs(free[4] - start[4]) + std::abs(free[5] - start[5]), 1e-3);
-  EXPECT_THROW(fitter.solve(start, positions(model, truth, points), 5, {}, std::vector<int>{-1}), Error);
+  // Targets from a pose leaning otherwise: held, the lean stays; free, the same fit finds it.
+  Eigen::VectorXd leaning = reachable;
+  for (const int index : held) leaning[index] += 0.2;
+  const auto targets = positions(model, leaning, points);
+  const Eigen::VectorXd kept = fitter.solve(start, targets, 100, {}, held);
+  const Eigen::VectorXd free = fitter.solve(start, targets, 100);
+  for (const int index : held) {
+    EXPECT_EQ(kept[index], start[index]) << "entry " << index;
+    EXPECT_NEAR(free[index], leaning[index], 1e-3) << "entry " << index;
+  }
+  // A held entry outside its bounds (the spine bent back past its -30°) stays there too.
+  Eigen::VectorXd bent = start;
+  bent[spine] = -1.0;
+  EXPECT_EQ(fitter.solve(bent, targets, 20, {}, held)[spine], -1.0);
+  EXPECT_GE(fitter.solve(bent, targets, 20)[spine], model.lowerBounds()[spine]);
+  EXPECT_THROW(fitter.solve(start, targets, 5, {}, std::vector<int>{-1}), Error);
+  EXPECT_THROW(fitter.solve(start, targets, 5, {}, std::vector<int>{static_cast<int>(start.size())}), Error);
 }
 
 }  // namespace

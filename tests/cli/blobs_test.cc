@@ -123,8 +123,9 @@ TEST_F(CliBlobs, FitsOnTheVoxelSummaryStayNearTheTruePose) {
 // there, the likelihood's optimum is the truth: measured, the joints move 3 mm on average (0 on
 // most frames, up to 9 mm), with no offset. Given the true poses 4 cm too low, it finds the 4 cm
 // (measured 37–44 mm up).
-// (With the body model's layout instead, --learn-frames 0, the joints move 42 mm from the truth
-// and the body sinks 25 mm: the grey layout's bias that the tracker's first search inherits.)
+// (With the body model's layout instead, --learn-frames 0, the joints moved 42 mm from the truth
+// and the body sank 25 mm, measured with the lean free: the grey layout's bias that the tracker's
+// first search inherits. The refinement now holds the lean with the layout, pose_refiner.h.)
 TEST_F(CliBlobs, RefiningTheGivenPosesFindsWhereTheLikelihoodPutsThem) {
   const fs::path out = dir_ / "refine";
   auto result = runCli("blobs " + (dir_ / "seq").string() + " -o " + out.string() + " --frames 0:10 --refine");

@@ -72,22 +72,24 @@ TEST(PoseRefiner, TheLayoutLeavesTheLeanAndALearnedAppearanceRefinesIt) {
   const vision::AppearanceModel layout = vision::AppearanceModel::fromLayout(body);
   Eigen::VectorXd truth = body.restPose();
   truth.head<4>() << 0.1, -0.2, 0.95, 0.4;
-  truth[body::kRootDofs + 12] = 0.5;  // arms out, as above
+  truth[body::kRootDofs + 12] = 0.5;  // a knee bent, as above (the rest pose has the arms out)
   const Voxels voxels = testing::drawBodyVoxels(body, layout, truth, 20000, 0.05, rng);
+  const int pitch = body.poseIndex("root.pitch"), roll = body.poseIndex("root.roll"), spine = body.poseIndex("abdomen.flex");
   const std::vector<int> lean = leanEntries(body);
-  ASSERT_EQ(lean, (std::vector<int>{4, 5, body.poseIndex("abdomen.flex")}));
+  ASSERT_EQ(lean, (std::vector<int>{pitch, roll, spine}));
   Eigen::VectorXd start = truth;
-  start[4] += 0.3;    // pitched forward,
-  start[5] -= 0.2;    // rolled,
-  start[6] += 0.4;    // the spine bent
-  start[0] += 0.03;   // and moved
+  start[pitch] += 0.3;  // pitched forward,
+  start[roll] -= 0.2;   // rolled,
+  start[spine] += 0.4;  // the spine bent
+  start[0] += 0.03;     // and moved
   RefineOptions options;
   options.rounds = 40;
   options.max_voxels = 20000;
   const PoseRefiner with_layout(body, layout, voxels, options);
   const Eigen::VectorXd kept = with_layout.refine(start);
   for (const int index : lean) EXPECT_EQ(kept[index], start[index]) << body.poseName(index);
-  EXPECT_GT(with_layout.logLikelihood(kept), with_layout.logLikelihood(start) + 0.05) << "the rest is refined";
+  // The rest is refined: measured, L rises by 1.2–1.45 nats per voxel in 60 runs.
+  EXPECT_GT(with_layout.logLikelihood(kept), with_layout.logLikelihood(start) + 0.5);
   // The same blobs, learned (one step at the true pose, the fits being the blobs placed there).
   vision::AppearanceModel learned = layout;
   learned.learn(body, {body::forwardKinematics(body, truth)}, {layout.place(body::forwardKinematics(body, truth))});
@@ -99,8 +101,8 @@ TEST(PoseRefiner, TheLayoutLeavesTheLeanAndALearnedAppearanceRefinesIt) {
   // while pitch + flex stayed within 0.035 of the truth and the roll within 0.02.
   for (const int index : lean)
     EXPECT_LT(std::abs(refined[index] - truth[index]), std::abs(start[index] - truth[index])) << body.poseName(index);
-  EXPECT_NEAR(refined[4] + refined[6], truth[4] + truth[6], 0.1);
-  EXPECT_NEAR(refined[5], truth[5], 0.1);
+  EXPECT_NEAR(refined[pitch] + refined[spine], truth[pitch] + truth[spine], 0.1);
+  EXPECT_NEAR(refined[roll], truth[roll], 0.1);
 }
 
 TEST(PoseRefiner, NeedsVoxels) {
