@@ -138,7 +138,7 @@ TEST_F(CarveParity, CamerasAlignedWithTheGridGiveTheSameVoxels) {
   std::mt19937_64 rng(seed);
   cv::theRNG().state = seed;
   std::vector<vision::Camera> cameras;
-  for (const Eigen::Vector3d eye : {Eigen::Vector3d(0, -4.5, 1), Eigen::Vector3d(4.5, 0, 1), Eigen::Vector3d(0, 4.5, 1),
+  for (const Eigen::Vector3d& eye : {Eigen::Vector3d(0, -4.5, 1), Eigen::Vector3d(4.5, 0, 1), Eigen::Vector3d(0, 4.5, 1),
                                     Eigen::Vector3d(-4.5, 0, 1)})
     cameras.push_back(vision::lookAtCamera("c" + std::to_string(cameras.size()), eye, {0, 0, 1}, 320, 240, 1.0));
   const CarveGrid grid = CarveGrid::fit(kVolume, 0.04);
