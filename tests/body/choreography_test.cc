@@ -273,7 +273,7 @@ TEST(ChoreoTake, PosesStayInBoundsOnTheFloorInsideTheAreaWithoutJumps) {
 // A C¹ curve's second differences shrink with the square of the frame time; a corner in the
 // velocity (a C⁰ join) only linearly. Sampled 4× finer, the largest second difference of the
 // joint angles and yaw must fall well beyond 4× (linear interpolation gives ~4.6×). At 120 and
-// 480 fps it falls 14.9–15.2× (60 seeds); at 30 and 120 fps it was ~13×, but one seed in ~200
+// 480 fps it falls 14.8–15.5× (120 seeds); at 30 and 120 fps it was ~13×, but one seed in ~200
 // gave 5×: a stretch of the spline shorter than a 30 fps frame looks like a corner from there.
 TEST(ChoreoTake, JointAnglesAreContinuouslyDifferentiable) {
   PIROUETTE_FRESH_SEED(seed);
