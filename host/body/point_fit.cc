@@ -9,8 +9,16 @@
 
 namespace pirouette::body {
 
-PointFitter::PointFitter(const BodyModel& model, std::vector<ModelPoint> points)
-    : model_(model), points_(std::move(points)), lower_(model.lowerBounds()), upper_(model.upperBounds()) {}
+PoseBounds boundsHolding(const BodyModel& model, const Eigen::VectorXd& q, std::span<const int> held) {
+  PoseBounds bounds{model.lowerBounds(), model.upperBounds()};
+  for (const int index : held) {
+    if (index < 0 || index >= q.size() || index >= bounds.lower.size()) throw Error("point fit: a held pose entry out of range");
+    bounds.lower[index] = bounds.upper[index] = q[index];
+  }
+  return bounds;
+}
+
+PointFitter::PointFitter(const BodyModel& model, std::vector<ModelPoint> points) : model_(model), points_(std::move(points)) {}
 
 Eigen::VectorXd PointFitter::residual(const Eigen::VectorXd& q, const std::vector<Eigen::Vector3d>& targets,
                                       std::span<const Eigen::Matrix3d> weights) const {
@@ -27,13 +35,8 @@ Eigen::VectorXd PointFitter::residual(const Eigen::VectorXd& q, const std::vecto
 
 Eigen::VectorXd PointFitter::solve(Eigen::VectorXd q, const std::vector<Eigen::Vector3d>& targets, int max_iterations,
                                    std::span<const Eigen::Matrix3d> weights, std::span<const int> held) const {
-  // A held entry is its own bound, so neither clamp moves it (not even one outside its bounds).
-  Eigen::VectorXd lower = lower_, upper = upper_;
-  for (const int index : held) {
-    if (index < 0 || index >= q.size()) throw Error("point fit: a held pose entry out of range");
-    lower[index] = upper[index] = q[index];
-  }
-  q = q.cwiseMax(lower).cwiseMin(upper);
+  const PoseBounds bounds = boundsHolding(model_, q, held);
+  q = bounds.clamp(q);
   Eigen::VectorXd r = residual(q, targets, weights);
   double cost = r.squaredNorm();
   double lambda = 1e-3;
@@ -53,7 +56,7 @@ Eigen::VectorXd PointFitter::solve(Eigen::VectorXd q, const std::vector<Eigen::V
       Eigen::MatrixXd a = h;
       a.diagonal() += lambda * (h.diagonal().array() + 1e-6).matrix();
       const Eigen::VectorXd step = -a.ldlt().solve(g);
-      const Eigen::VectorXd candidate = (q + step).cwiseMax(lower).cwiseMin(upper);
+      const Eigen::VectorXd candidate = bounds.clamp(q + step);
       const Eigen::VectorXd r_new = residual(candidate, targets, weights);
       const double cost_new = r_new.squaredNorm();
       if (cost_new < cost) {

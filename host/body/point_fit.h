@@ -13,6 +13,15 @@
 
 namespace pirouette::body {
 
+// The model's pose bounds with every `held` entry pinned at q's value, so that clamping into them
+// leaves the held entries as q has them (even outside their bounds). Throws Error for an index
+// outside the pose.
+struct PoseBounds {
+  Eigen::VectorXd lower, upper;
+  Eigen::VectorXd clamp(const Eigen::VectorXd& q) const { return q.cwiseMax(lower).cwiseMin(upper); }
+};
+PoseBounds boundsHolding(const BodyModel& model, const Eigen::VectorXd& q, std::span<const int> held);
+
 class PointFitter {
  public:
   PointFitter(const BodyModel& model, std::vector<ModelPoint> points);
@@ -29,7 +38,6 @@ class PointFitter {
  private:
   const BodyModel& model_;
   std::vector<ModelPoint> points_;
-  Eigen::VectorXd lower_, upper_;
 };
 
 }  // namespace pirouette::body

@@ -126,9 +126,7 @@ Eigen::VectorXd PoseRefiner::refine(Eigen::VectorXd pose, double* log_likelihood
     return e;
   };
   Expected current = expectAt(pose);
-  // The held entries are their own bounds (pose_refiner.h: the lean, with the layout).
-  Eigen::VectorXd lower = subject_.lowerBounds(), upper = subject_.upperBounds();
-  for (const int index : held_) lower[index] = upper[index] = pose[index];
+  const body::PoseBounds bounds = body::boundsHolding(subject_, pose, held_);  // the lean stays, with the layout
   for (int round = 0; round < options_.rounds; ++round) {
     std::vector<Eigen::Vector3d> targets;
     std::vector<Eigen::Matrix3d> weights;
@@ -141,7 +139,7 @@ Eigen::VectorXd PoseRefiner::refine(Eigen::VectorXd pose, double* log_likelihood
     Eigen::VectorXd best = pose;
     std::optional<Expected> best_expected;
     for (double stretch = 1; stretch <= 4; stretch *= 2) {
-      const Eigen::VectorXd candidate = (pose + stretch * step).cwiseMax(lower).cwiseMin(upper);
+      const Eigen::VectorXd candidate = bounds.clamp(pose + stretch * step);
       Expected e = expectAt(candidate);
       if (e.score <= (best_expected ? best_expected->score : current.score)) break;
       best = candidate;
