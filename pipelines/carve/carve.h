@@ -85,7 +85,12 @@ class VoxelCarver {
   std::vector<vision::Camera> camera_models_;
   CarveGrid grid_;
   bool static_dirty_ = true;
+  std::vector<Voxel> sort_scratch_;  // run()'s, kept so a frame allocates nothing
 };
+
+// Voxels in increasing cell order (a radix sort; cells are unique, and anything beyond the
+// 30 bits of a finest cell is ignored). `scratch` is working space.
+void sortByCell(std::vector<Voxel>& voxels, std::vector<Voxel>& scratch);
 
 std::unique_ptr<VoxelCarver> createVoxelCarver(const gpu::Backend& backend);
 

@@ -213,6 +213,29 @@ TEST_F(CarveParity, ACarveBiggerThanItsBuffersSaysSoOnBothBackends) {
   EXPECT_TRUE(vulkan.carve(images, masks).overflow);
 }
 
+// The carvers' output order: sortByCell against std::sort on random distinct cells, each
+// voxel's other words carried along.
+TEST(Carve, VoxelsAreSortedByCell) {
+  PIROUETTE_FRESH_SEED(seed);
+  std::mt19937_64 rng(seed);
+  std::set<std::uint32_t> cells;
+  std::uniform_int_distribution<std::uint32_t> any_cell(0, (1u << (3 * CARVE_AXIS_BITS)) - 1);
+  while (cells.size() < 5000) cells.insert(any_cell(rng));
+  std::vector<Voxel> voxels;
+  for (const std::uint32_t cell : cells) voxels.push_back({cell, cell * 2654435761u, cell ^ 0x5555u, ~cell});
+  std::vector<Voxel> expected = voxels;  // std::set gave them in order
+  std::shuffle(voxels.begin(), voxels.end(), rng);
+  std::vector<Voxel> scratch;
+  sortByCell(voxels, scratch);
+  ASSERT_EQ(voxels.size(), expected.size());
+  for (std::size_t v = 0; v < voxels.size(); ++v) {
+    EXPECT_EQ(voxels[v].cell, expected[v].cell);
+    EXPECT_EQ(voxels[v].colour, expected[v].colour);
+    EXPECT_EQ(voxels[v].reserved0, expected[v].reserved0);
+    EXPECT_EQ(voxels[v].reserved1, expected[v].reserved1);
+  }
+}
+
 // Only the pixels inside each camera's window (what the grid projects to) are classified; the
 // window must hold every footprint, so classifying whole images changes no voxel.
 TEST(Carve, TheClassifiedWindowsHoldEveryFootprint) {
