@@ -17,6 +17,7 @@ layout(std430, binding = CARVE_BINDING_CELLS) buffer Cells { uint cells[]; };
 layout(std430, binding = CARVE_BINDING_STATE) buffer State { uint state[]; };
 layout(std430, binding = CARVE_BINDING_VOXELS) writeonly buffer Voxels { Voxel voxels[]; };
 layout(std430, binding = CARVE_BINDING_COUNTS) buffer Counts { uint counts[]; };
+layout(std430, binding = CARVE_BINDING_ROW_COUNTS) buffer RowCounts { uint row_counts[]; };
 layout(push_constant) uniform Push { CarveParams params; };
 
 
@@ -81,6 +82,16 @@ uint foregroundCount(CarveCamera camera, ivec4 rect) {
   return counts[bottom + uint(x1 + 1)] - counts[bottom + uint(x0)] - counts[top + uint(x1 + 1)] + counts[top + uint(x0)];
 }
 
+// The foreground pixels of row y between columns x0 and x1 (inclusive) from the camera's row
+// counts: two reads. Pixels outside the window count as background.
+uint rowForegroundCount(CarveCamera camera, int y, int x0, int x1) {
+  const ivec4 window = ivec4(camera.window);
+  const int from = max(x0, window.x) - window.x, to = min(x1, window.x + window.z - 1) - window.x;
+  if (from > to || y < window.y || y >= window.y + window.w) return 0u;
+  const uint row = camera.image.w + uint(y - window.y + 1) * (camera.window.z + 1u);
+  return row_counts[row + uint(to + 1)] - row_counts[row + uint(from)];
+}
+
 uint rectArea(ivec4 rect) { return uint((rect.y - rect.x + 1) * (rect.w - rect.z + 1)); }
 
 // The outline of a finest voxel's 8 projected corners (corner k at (k & 1, k >> 1 & 1, k >> 2))
@@ -141,7 +152,7 @@ bool paintsMostlyForeground(CarveCamera camera, vec2 corners[8], ivec4 rect, uin
     const ivec2 span = outlineSpan(outline, y, rect.x, rect.y);
     if (span.x <= span.y) {
       painted += uint(span.y - span.x + 1);
-      foreground += foregroundCount(camera, ivec4(span.x, span.y, y, y));
+      foreground += rowForegroundCount(camera, y, span.x, span.y);
     }
   }
   if (painted == 0u) return 2u * rect_foreground >= rect_area;
@@ -281,50 +292,48 @@ void storeVoxel(uint slot, uint cell, uint colour) {
   if (slot < params.max_voxels) voxels[slot] = Voxel(cell, colour, 0u, 0u);
 }
 
-// One window column of one camera (gl_WorkGroupID.y): its pixels classified top to bottom,
-// table entry (row + 1, column + 1) the count of foreground pixels in rows 0..row of the column,
-// entry (0, column + 1) zero.
-void classifyColumn() {
+// One window row of one camera (gl_WorkGroupID.y): its pixels classified left to right into the
+// row counts, entry (row + 1, column + 1) the count of foreground pixels in columns 0..column of
+// the row, entry (row + 1, 0) zero.
+void classifyRow() {
   const CarveCamera camera = cameras[gl_WorkGroupID.y];
-  const uint column = gl_GlobalInvocationID.x;
-  if (column >= camera.window.z) return;
-  const uint stride = camera.window.z + 1u;
-  uint pixel = camera.image.x + camera.window.y * camera.image.y + camera.window.x + column;
-  uint entry = camera.image.w + column + 1u;
-  counts[entry] = 0u;  // row 0 (the tables move when the grid does)
+  const uint row = gl_GlobalInvocationID.x;
+  if (row >= camera.window.w) return;
+  uint pixel = camera.image.x + (camera.window.y + row) * camera.image.y + camera.window.x;
+  uint entry = camera.image.w + (row + 1u) * (camera.window.z + 1u);
+  row_counts[entry] = 0u;
   uint count = 0u;
-  for (uint row = 0u; row < camera.window.w; ++row) {
-    count += foreground(pixel) ? 1u : 0u;
-    entry += stride;
-    counts[entry] = count;
-    pixel += camera.image.y;
+  for (uint column = 0u; column < camera.window.z; ++column) {
+    count += foreground(pixel++) ? 1u : 0u;
+    row_counts[++entry] = count;
   }
 }
 
-// One table row of one camera (gl_WorkGroupID.y), after classifyColumn: the column counts summed
-// left to right, so entry (row, column) counts the first `row` rows of the first `column`
-// columns; entry (row, 0) zero.
-void sumRow() {
+// One table column of one camera (gl_WorkGroupID.y), after classifyRow: the row counts summed
+// top to bottom, so entry (row, column) of the summed-area table counts the first `row` rows of
+// the first `column` columns; entry (0, column) zero (the tables move when the grid does).
+void sumColumn() {
   const CarveCamera camera = cameras[gl_WorkGroupID.y];
-  const uint row = gl_GlobalInvocationID.x;
-  if (row > camera.window.w) return;
-  uint entry = camera.image.w + row * (camera.window.z + 1u);
+  const uint column = gl_GlobalInvocationID.x;
+  if (column > camera.window.z) return;
+  const uint stride = camera.window.z + 1u;
+  uint entry = camera.image.w + column;
   counts[entry] = 0u;
   uint sum = 0u;
-  for (uint column = 0u; column < camera.window.z; ++column) {
-    ++entry;
-    sum += counts[entry];
+  for (uint row = 0u; row < camera.window.w; ++row) {
+    entry += stride;
+    sum += row_counts[entry];
     counts[entry] = sum;
   }
 }
 
 void main() {
   if (params.mode == CARVE_MODE_CLASSIFY) {
-    classifyColumn();
+    classifyRow();
     return;
   }
-  if (params.mode == CARVE_MODE_SUM_ROWS) {
-    sumRow();
+  if (params.mode == CARVE_MODE_SUM_COLUMNS) {
+    sumColumn();
     return;
   }
   const uint id = gl_GlobalInvocationID.x;

@@ -4,12 +4,15 @@
 // First the pixels: in each camera, only those inside its window (the rectangle the whole grid
 // projects to, with a margin; pixels nobody looks at are never classified) are classified
 // once per frame as foreground or background (background model or given silhouette), one
-// invocation per window column, top to bottom, into that column's running counts; a second
-// dispatch, one invocation per window row, sums them along the row. The result is a
+// invocation per window row, left to right, into that row's running counts (the row counts); a
+// second dispatch, one invocation per window column, sums them down the column. The result is a
 // summed-area table (as cv::integral's): entry (row, column) counts the foreground pixels of the
 // window's first `row` rows and first `column` columns (row 0 and column 0 are zero). A
 // rectangle's foreground count is then four reads whatever its size (the column counts alone
-// needed two per column: measured, the reads were ~30 % of the carve on lavapipe).
+// needed two per column: measured, the reads were ~30 % of the carve on lavapipe), and a row
+// span's two reads of the row counts (measured: classifying by rows rather than by columns, with
+// the spans read from the row counts, took classify 1.2 → 0.93 ms and the finest level 3.03 →
+// 2.83, the sums 0.36 → 0.50).
 
 // Then the hierarchy. Level 0 tests every coarse cell of the grid; each level after it tests
 // the 8 children of each cell the level before kept. One invocation tests 8 cells together (a
@@ -24,15 +27,14 @@
 // colour of the pixels its centre projects to. The pixels it paints are those whose centre lies
 // in the outline of its projected corners (what hullSilhouette draws, to a fraction of a pixel:
 // the outline is taken as a parallelepiped's, three slabs; the footprint rectangle when it holds
-// no pixel centre), counted from the table one row span at a time. (A majority rather than the
+// no pixel centre), counted from the row counts one row span at a time. (A majority rather than the
 // centre's pixel alone: a voxel straddling a silhouette's edge is decided by how much of it is
 // inside. A majority of the pixels it paints rather than of its rectangle: the rectangle
 // reaches past the outline, so half of it could be foreground while most of the voxel's own
 // pixels were background.)
 //
-// Dispatches per frame: classify, sum the rows, then one per level (2 + levels below the coarse
-// one + 1),
-// all in one command buffer. Each level sizes the next one's indirect dispatch as it keeps
+// Dispatches per frame: classify, sum the columns, then one per level (2 + levels below the
+// coarse one + 1), all in one command buffer. Each level sizes the next one's indirect dispatch as it keeps
 // cells (atomicMax of the groups needed), so nothing runs between levels.
 //
 // Binding 0: cameras. 1: pixels, RGBA8 per pixel, all cameras one after another, with the
@@ -40,7 +42,9 @@
 // order). 3: two cell lists (ping-pong, max_cells each: level l writes list l % 2). 4:
 // counters, and per level the cells it kept and the next level's indirect dispatch size. 5:
 // voxels out. 6: the summed-area tables, one uint per entry, (window columns + 1) × (window
-// rows + 1) per camera (CARVE_TABLE_ENTRIES), row-major, cameras one after another.
+// rows + 1) per camera (CARVE_TABLE_ENTRIES), row-major, cameras one after another. 7: the row
+// counts, laid out as binding 6: entry (row + 1, column) counts the foreground pixels of window
+// row `row`'s first `column` columns (table row 0 unused).
 #ifndef PIROUETTE_PIPELINES_CARVE_LAYOUT_H
 #define PIROUETTE_PIPELINES_CARVE_LAYOUT_H  // include guard, not #pragma once: GLSL includes this too
 #include "pipelines/shared_layout.h"
@@ -53,7 +57,8 @@
 #define CARVE_BINDING_STATE 4
 #define CARVE_BINDING_VOXELS 5
 #define CARVE_BINDING_COUNTS 6
-#define CARVE_BINDINGS 7
+#define CARVE_BINDING_ROW_COUNTS 7
+#define CARVE_BINDINGS 8
 
 // A cell: x | y << 10 | z << 20 in units of its level's cell size, bit 30 = full.
 #define CARVE_AXIS_BITS 10
@@ -61,9 +66,10 @@
 #define CARVE_FULL_BIT (1u << 30)
 
 #define CARVE_MODE_TEST 0u      // test the cells of `level` (level > 0: the children of level − 1's cells)
-#define CARVE_MODE_CLASSIFY 1u  // groups (window columns / CARVE_GROUP_SIZE, cameras): column counts
-#define CARVE_MODE_SUM_ROWS 2u  // groups ((window rows + 1) / CARVE_GROUP_SIZE, cameras): the table's rows
-// A camera's summed-area table: its entries, for a window of `columns` × `rows` pixels.
+#define CARVE_MODE_CLASSIFY 1u     // groups (window rows / CARVE_GROUP_SIZE, cameras): the row counts
+#define CARVE_MODE_SUM_COLUMNS 2u  // groups ((window columns + 1) / CARVE_GROUP_SIZE, cameras): the table
+// A camera's summed-area table (and its row counts): its entries, for a window of `columns` ×
+// `rows` pixels.
 #define CARVE_TABLE_ENTRIES(columns, rows) (((columns) + 1u) * ((rows) + 1u))
 #define CARVE_MAX_LEVELS 8u     // levels below the coarse one, at most
 

@@ -55,7 +55,7 @@ void CarveVulkan::upload(bool static_inputs_changed) {
     pipeline_.bind(CARVE_BINDING_VOXELS, buffers_->voxels);
     copyInto(buffers_->background, background_);
   }
-  // The windows (and so the tables' size) change with the grid; the classify and row passes
+  // The windows (and so the tables' size) change with the grid; the classify and column passes
   // write every entry the tests read, row 0 and column 0 included, so a grown table needs no
   // clearing.
   std::size_t entries = 1;
@@ -63,7 +63,9 @@ void CarveVulkan::upload(bool static_inputs_changed) {
     entries = std::max<std::size_t>(entries, camera.image.w + CARVE_TABLE_ENTRIES(camera.window.z, camera.window.w));
   if (!buffers_->counts || buffers_->counts->bytes() < entries * sizeof(std::uint32_t)) {
     buffers_->counts.emplace(*context_, entries * sizeof(std::uint32_t), gpu::BufferRole::kInput);
+    buffers_->row_counts.emplace(*context_, entries * sizeof(std::uint32_t), gpu::BufferRole::kInput);
     pipeline_.bind(CARVE_BINDING_COUNTS, *buffers_->counts);
+    pipeline_.bind(CARVE_BINDING_ROW_COUNTS, *buffers_->row_counts);
   }
   copyInto(buffers_->cameras, cameras_);
   copyInto(buffers_->pixels, pixels_);
@@ -91,11 +93,11 @@ CarveResult CarveVulkan::evaluate() {
   batch_.beginStage(time_each_dispatch_ ? "classify" : "carve");
   CarveParams params = params_;
   params.mode = CARVE_MODE_CLASSIFY;
-  batch_.dispatch(pipeline_, gpu::CommandBatch::bytesOf(params), groups(columns), static_cast<std::uint32_t>(cameras_.size()));
+  batch_.dispatch(pipeline_, gpu::CommandBatch::bytesOf(params), groups(rows), static_cast<std::uint32_t>(cameras_.size()));
   batch_.barrier();
-  next_stage("sum rows");
-  params.mode = CARVE_MODE_SUM_ROWS;
-  batch_.dispatch(pipeline_, gpu::CommandBatch::bytesOf(params), groups(rows + 1), static_cast<std::uint32_t>(cameras_.size()));
+  next_stage("sum columns");
+  params.mode = CARVE_MODE_SUM_COLUMNS;
+  batch_.dispatch(pipeline_, gpu::CommandBatch::bytesOf(params), groups(columns + 1), static_cast<std::uint32_t>(cameras_.size()));
   params.mode = CARVE_MODE_TEST;
   for (std::uint32_t level = 0; level <= levels; ++level) {
     batch_.barrier();

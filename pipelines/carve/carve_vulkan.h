@@ -10,7 +10,8 @@
 
 namespace pirouette::carve {
 
-// shaders/carve.comp: two dispatches classify the pixels into each camera's summed-area table, then
+// shaders/carve.comp: two dispatches classify the pixels into each camera's row counts and
+// summed-area table, then
 // one dispatch per level, the levels after the first sized by the device itself (indirect
 // dispatch), all in one command buffer, one submit, no read-back between levels.
 class CarveVulkan final : public VoxelCarver {
@@ -21,7 +22,7 @@ class CarveVulkan final : public VoxelCarver {
 
   std::string name() const override { return "vulkan"; }
   // One stage, "carve", for the whole chain; or, with timeEachDispatch(true), one per dispatch
-  // ("classify", "sum rows", "level 0", …): where the time goes, at the price of a timestamp
+  // ("classify", "sum columns", "level 0", …): where the time goes, at the price of a timestamp
   // pair per dispatch (`bench hull` shows both). A stage's start is a top-of-pipe timestamp, so
   // on a device that overlaps dispatches a stage may include waiting for the one before (an
   // upper bound); lavapipe runs them in order. Bench only: the track session's stage map would
@@ -42,7 +43,8 @@ class CarveVulkan final : public VoxelCarver {
     gpu::Buffer cells;
     gpu::Buffer state;
     gpu::Buffer voxels;
-    std::optional<gpu::Buffer> counts;  // grows with the grid's windows
+    std::optional<gpu::Buffer> counts;      // grows with the grid's windows
+    std::optional<gpu::Buffer> row_counts;  // the same size
   };
 
   std::shared_ptr<const gpu::Context> context_;  // outlives the members below

@@ -221,7 +221,7 @@ TEST(CliHull, CarvesARenderedFrameIntoAPly) {
   EXPECT_NEAR(vulkan["voxels"].get<double>(), report["cpu"]["voxels"].get<double>(), 0.01 * report["cpu"]["voxels"].get<double>());
   const auto& dispatches = vulkan["device_ms_per_dispatch"];
   EXPECT_EQ(dispatches.size(), vulkan["dispatches_per_frame"].get<std::size_t>()) << dispatches.dump();
-  for (const std::string& name : {std::string("classify"), std::string("sum rows"), std::string("level 0"),
+  for (const std::string& name : {std::string("classify"), std::string("sum columns"), std::string("level 0"),
                                  "level " + std::to_string(report["levels"].get<int>())})
     EXPECT_TRUE(dispatches.contains(name)) << name << " in " << dispatches.dump();
   const auto bad = runCli("hull " + seq.string() + " --frame 99 -o " + ply.string());
