@@ -142,7 +142,7 @@ void addRenderCommand(CLI::App& app, const GlobalOptions& options) {
   render->add_option("--background-frames", cli->background_frames, "Empty-scene frames per camera")
       ->check(CLI::Range(1, 1000))
       ->capture_default_str();
-  render->add_option("--format", cli->format, "Image format")->check(CLI::IsMember({"png", "jpg"}))->capture_default_str();
+  render->add_option("--format", cli->format, "Image format")->check(CLI::IsMember({"png", "jpg", "bmp"}))->capture_default_str();
   render->add_flag("--force", cli->force, "Replace the output folder if it exists and is not empty");
   render->callback([&options, cli] { runRender(options, *cli); });
 }

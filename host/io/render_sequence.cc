@@ -58,8 +58,9 @@ fs::path imagePath(const fs::path& root, const std::string& kind, const std::str
 }
 
 void writeImage(const fs::path& path, const cv::Mat& image, const std::string& format) {
-  const std::vector<int> params = format == "png" ? std::vector<int>{cv::IMWRITE_PNG_COMPRESSION, 1}
-                                                  : std::vector<int>{cv::IMWRITE_JPEG_QUALITY, 95};
+  std::vector<int> params;  // BMP has none
+  if (format == "png") params = {cv::IMWRITE_PNG_COMPRESSION, 1};
+  if (format == "jpg") params = {cv::IMWRITE_JPEG_QUALITY, 95};
   if (!cv::imwrite(path.string(), image, params)) throw Error(fmt::format("{}: cannot write", path.string()));
 }
 
@@ -176,7 +177,8 @@ cv::Mat contactSheet(const fs::path& root, const Performance& performance, const
 
 void checkOptions(const Performance& performance, const RenderOptions& options) {
   if (performance.poses.empty()) throw Error("nothing to render: the take has no frames");
-  if (options.image_format != "png" && options.image_format != "jpg") throw Error("image format is png or jpg");
+  if (options.image_format != "png" && options.image_format != "jpg" && options.image_format != "bmp")
+    throw Error("image format is png, jpg or bmp");
   if (options.width && options.height) {
     const long long pixels = static_cast<long long>(*options.width) * *options.height;
     if (*options.width < 16 || *options.height < 16 || pixels > kMaxPixels)

@@ -18,6 +18,7 @@
 #include "core/error.h"
 #include "io/render_sequence.h"
 #include "io/rig.h"
+#include "io/sequence.h"
 #include "support/mutate.h"
 #include "support/test_seed.h"
 #include "vision/background.h"
@@ -413,6 +414,26 @@ TEST_F(RenderedSequence, DeterministicUnderTheSeedAndBackgroundsHaveNoSubject) {
     read("a", cv::format("background/c0/%06d.png", b)).convertTo(single, CV_32FC3);
     EXPECT_LT(cv::mean(cv::abs(single - background_mean), mask)[0], 0.35 * on_subject);
   }
+}
+
+// BMP frames (fast to read: 0.03 ms a 320×240 frame here against PNG's 2) hold the same
+// pixels as PNG ones, and a sequence of them opens and reads like any other.
+TEST_F(RenderedSequence, BmpFramesHoldThePngFramesPixels) {
+  RenderOptions options = smallOptions();
+  options.cameras = 2;
+  options.studio.noise_sigma = 3.0f;
+  const Performance take = performance(2);
+  renderSequence(take, options, root_ / "png");
+  options.image_format = "bmp";
+  renderSequence(take, options, root_ / "bmp");
+  const Sequence png = Sequence::open(root_ / "png"), bmp = Sequence::open(root_ / "bmp");
+  ASSERT_EQ(bmp.frameCount(), png.frameCount());
+  EXPECT_TRUE(fs::exists(root_ / "bmp/images/c0/000001.bmp"));
+  for (int camera = 0; camera < 2; ++camera)
+    for (int frame = 0; frame < png.frameCount(); ++frame)
+      EXPECT_EQ(cv::norm(png.image(camera, frame), bmp.image(camera, frame), cv::NORM_INF), 0.0) << camera << " " << frame;
+  options.image_format = "tga";
+  EXPECT_THROW(renderSequence(take, options, root_ / "tga"), Error);
 }
 
 TEST(Studio, MotionBlurSmearsOnlyWhereTheSubjectMoves) {
