@@ -13,6 +13,16 @@
 // span's two reads of the row counts (measured: classifying by rows rather than by columns, with
 // the spans read from the row counts, took classify 1.2 → 0.93 ms and the finest level 3.03 →
 // 2.83, the sums 0.36 → 0.50).
+//
+// What did not pay on lavapipe (bench hull on the test phrase's frame 0, binaries alternated;
+// each within 0.05 ms of the kept version, or slower): row bitmasks and popcounts for the spans
+// (one read a row), the background statistics pre-divided (no division in the test), a cheaper
+// outline span (slopes and offsets per slab), the camera loop made uniform across invocations,
+// the children loop not unrolled, workgroups of 32 or 128, and a finest voxel's colour taken
+// while it is tested from the pixel under its projected corners' centre (the finest level
+// 2.83 → 3.18 ms). What the finest level's 2.83 ms are (hacks that change the answer): the
+// painted-pixel rule ~1.0, the colours 0.4, the lens distortion 0.2, an empty dispatch of its 39
+// workgroups 0.4.
 
 // Then the hierarchy. Level 0 tests every coarse cell of the grid; each level after it tests
 // the 8 children of each cell the level before kept. One invocation tests 8 cells together (a
