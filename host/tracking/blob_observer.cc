@@ -181,9 +181,11 @@ BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector
   }
   // Every start for prune_after iterations, then only the best `keep` for the rest.
   const std::uint32_t iterations = fit_options_.iterations;
-  const auto keep = static_cast<std::uint32_t>(detail == Detail::kFrame ? 1 : options_.search_keep > 0 ? options_.search_keep : hypotheses);
-  bool prune = hypotheses > keep && options_.prune_after > 0 && static_cast<std::uint32_t>(options_.prune_after) < iterations;
-  if (prune) fit_options_.iterations = static_cast<std::uint32_t>(options_.prune_after);
+  const bool frame_fit = detail == Detail::kFrame;
+  const auto keep = static_cast<std::uint32_t>(frame_fit ? 1 : options_.search_keep > 0 ? options_.search_keep : hypotheses);
+  const int prune_after = frame_fit ? options_.prune_after : options_.search_prune_after;
+  bool prune = hypotheses > keep && prune_after > 0 && static_cast<std::uint32_t>(prune_after) < iterations;
+  if (prune) fit_options_.iterations = static_cast<std::uint32_t>(prune_after);
   const blob_em::BlobFitResult* results = &fitter_.run(fit_options_);
   std::vector<double> divergence = divergences(*results, starts);
   std::vector<double> score = scoresOf(*results, divergence);

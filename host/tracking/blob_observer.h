@@ -54,6 +54,7 @@ struct ObserverOptions {
   // fps against 6.5–7.3.
   int prune_after = 1;
   int search_keep = 0;
+  int search_prune_after = 1;  // a search's fits: every start this many iterations, then search_keep
   double outlier_weight = 0.05;  // the visual hull's ghost volume, for blob EM
   double lost_gain = 0.25;       // nats per voxel over one Gaussian; below: lost
   // D_KL(F_h‖G_h) of the chosen start above which every start was wrong: EM had to pull the

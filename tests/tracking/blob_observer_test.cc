@@ -58,21 +58,31 @@ TEST(BlobObserver, APrunedFitEndsWhereTheWholeFitOfTheChosenStartEnds) {
     SCOPED_TRACE("a frame's fit");
     expectSameFit(expected, pruned.fit(starts));
   }
-  // A search keeps the best two: their scores as the whole fit's, the third's −∞.
-  SCOPED_TRACE("a search");
-  std::vector<double> expected_scores, actual_scores;
+  // A search keeps the best two, after one or two iterations of every start (its own
+  // search_prune_after; the frame's fit stays at prune_after): their scores as the whole fit's,
+  // the third's −∞.
+  std::vector<double> expected_scores;
   const BlobFit searched = whole.fit(starts, &expected_scores, Detail::kFull);
-  expectSameFit(searched, pruned.fit(starts, &actual_scores, Detail::kFull));
-  ASSERT_EQ(actual_scores.size(), 3u);
-  int dropped = 0;
-  for (std::size_t h = 0; h < 3; ++h) {
-    if (std::isinf(actual_scores[h]) && actual_scores[h] < 0) {
-      ++dropped;
-      continue;
+  for (const int search_prune_after : {1, 2}) {
+    SCOPED_TRACE(::testing::Message() << "a search pruned after " << search_prune_after);
+    ObserverOptions search_options = pruned_options;
+    search_options.search_prune_after = search_prune_after;
+    blob_em::BlobFitterCpu search_fitter;
+    BlobObserver search(body, appearance, search_fitter, search_options);
+    ASSERT_EQ(search.load(voxels), Presence::kBody);
+    std::vector<double> actual_scores;
+    expectSameFit(searched, search.fit(starts, &actual_scores, Detail::kFull));
+    ASSERT_EQ(actual_scores.size(), 3u);
+    int dropped = 0;
+    for (std::size_t h = 0; h < 3; ++h) {
+      if (std::isinf(actual_scores[h]) && actual_scores[h] < 0) {
+        ++dropped;
+        continue;
+      }
+      EXPECT_NEAR(actual_scores[h], expected_scores[h], 1e-4) << "start " << h;
     }
-    EXPECT_NEAR(actual_scores[h], expected_scores[h], 1e-4) << "start " << h;
+    EXPECT_EQ(dropped, 1);
   }
-  EXPECT_EQ(dropped, 1);
 }
 
 }  // namespace
