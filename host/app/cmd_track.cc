@@ -37,6 +37,7 @@ struct TrackCli {
   double follow = TrackSessionOptions().follow;
   int em_iterations = tracking::ObserverOptions().em_iterations;
   int em_block = tracking::ObserverOptions().fit_block;
+  int hypotheses = tracking::TrackerOptions().hypotheses;
   int search_keep = tracking::ObserverOptions().search_keep;
   int search_prune_after = tracking::ObserverOptions().search_prune_after;
   bool refine = tracking::TrackerOptions().refine_estimate;
@@ -64,6 +65,7 @@ TrackSessionOptions sessionOptions(const GlobalOptions& global, const TrackCli& 
   options.tracker.observation.voxel = cli.voxel;
   options.tracker.observation.em_iterations = cli.em_iterations;
   options.tracker.observation.fit_block = cli.em_block;
+  options.tracker.hypotheses = cli.hypotheses;
   options.tracker.observation.search_keep = cli.search_keep;
   options.tracker.observation.search_prune_after = cli.search_prune_after;
   options.tracker.refine_estimate = cli.refine;
@@ -234,6 +236,9 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
       ->capture_default_str();
   track->add_option("--em-block", cli->em_block, "Blob EM fits blocks of K x K x K voxels, each as one weighted voxel (1: every voxel)")
       ->check(CLI::Range(1, 8))
+      ->capture_default_str();
+  track->add_option("--hypotheses", cli->hypotheses, "Blob EM starts per frame: the last estimate and the clusters the VLMM predicts next")
+      ->check(CLI::PositiveNumber)
       ->capture_default_str();
   track->add_option("--search-keep", cli->search_keep,
                     "Searches (frame 0, lost frames): fit every start --search-prune-after EM iterations, then only the best K (0: every start all the way)")
