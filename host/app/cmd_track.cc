@@ -40,6 +40,7 @@ struct TrackCli {
   int hypotheses = tracking::TrackerOptions().hypotheses;
   int search_keep = tracking::ObserverOptions().search_keep;
   int search_prune_after = tracking::ObserverOptions().search_prune_after;
+  int search_stride = tracking::ObserverOptions().search_stride;
   bool refine = tracking::TrackerOptions().refine_estimate;
   bool force = false;
   // --live
@@ -68,6 +69,7 @@ TrackSessionOptions sessionOptions(const GlobalOptions& global, const TrackCli& 
   options.tracker.hypotheses = cli.hypotheses;
   options.tracker.observation.search_keep = cli.search_keep;
   options.tracker.observation.search_prune_after = cli.search_prune_after;
+  options.tracker.observation.search_stride = cli.search_stride;
   options.tracker.refine_estimate = cli.refine;
   options.tracker.seed = global.seed;
   return options;
@@ -246,6 +248,9 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
       ->capture_default_str();
   track->add_option("--search-prune-after", cli->search_prune_after, "Searches: EM iterations every start gets before --search-keep")
       ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  track->add_option("--search-stride", cli->search_stride, "Searches: fit every start on every K-th voxel (weight K), then the best on every voxel")
+      ->check(CLI::Range(1, 16))
       ->capture_default_str();
   track->add_option("--foreground", cli->foreground, "auto | silhouettes | background")->capture_default_str();
   track->add_flag("--refine,!--no-refine", cli->refine,

@@ -65,7 +65,7 @@ double BlobObserver::singleGaussianLogLikelihood(const VoxelSummary& voxels) {
 
 Presence BlobObserver::load(const Voxels& voxels) {
   loaded_ = false;
-  written_.reset();
+  written_ = nullptr;
   const double volume = static_cast<double>(voxels.size()) * std::pow(options_.voxel, 3);
   if (!voxels.dark_cameras.empty()) return Presence::kCameraDark;
   if (static_cast<int>(voxels.size()) < options_.min_voxels) return Presence::kTooFewVoxels;
@@ -80,6 +80,7 @@ Presence BlobObserver::load(const Voxels& voxels) {
   fit_options_.colour_floor = kColourFloor;
   full_ = detailedVoxels(voxels, 1);
   if (options_.fit_block > 1) summary_ = detailedVoxels(voxels, options_.fit_block);  // else kFrame reads full_
+  if (options_.search_stride > 1) search_ = everyKthVoxel(voxels, options_.search_stride);  // else kSearch reads full_
   loaded_ = true;
   return Presence::kBody;
 }
@@ -90,27 +91,41 @@ BlobObserver::Detailed BlobObserver::detailedVoxels(const Voxels& voxels, int bl
   return detailed;
 }
 
+BlobObserver::Detailed BlobObserver::everyKthVoxel(const Voxels& voxels, int k) const {
+  Detailed detailed;
+  VoxelSummary& picked = detailed.voxels;
+  picked.block_size = options_.voxel;
+  for (std::size_t i = 0; i < voxels.size(); i += static_cast<std::size_t>(k)) {
+    picked.positions.push_back(voxels.positions[i]);
+    picked.colours.push_back(voxels.colours[i]);
+    picked.weights.push_back(static_cast<float>(k));
+  }
+  detailed.single = singleGaussianLogLikelihood(picked);
+  return detailed;
+}
+
 const BlobObserver::Detailed& BlobObserver::detailed(Detail detail) const {
+  if (detail == Detail::kSearch) return options_.search_stride > 1 ? search_ : full_;
   return detail == Detail::kFull || options_.fit_block == 1 ? full_ : summary_;
 }
 
 void BlobObserver::writeVoxels(Detail detail, std::uint32_t hypotheses) {
-  const VoxelSummary& voxels = detailed(detail).voxels;
+  const Detailed& chosen = detailed(detail);
+  const VoxelSummary& voxels = chosen.voxels;
   const auto count = static_cast<std::uint32_t>(voxels.size());
   const auto blobs = static_cast<std::uint32_t>(appearance_.size());
   // Resizing allocates: it happens when the search's batch comes or goes, or the hull grows.
   if (fitter_.hypothesisCount() != hypotheses || fitter_.maxVoxels() < count || fitter_.blobCount() != blobs) {
     fitter_.resize(std::max(fitter_.maxVoxels(), count + count / 2), hypotheses, blobs);
-    written_.reset();
+    written_ = nullptr;
   }
-  const Detail stored = &voxels == &full_.voxels ? Detail::kFull : Detail::kFrame;  // with fit_block 1 both are full_
-  if (written_ == stored) return;
+  if (written_ == &chosen) return;
   std::span<blob_em::EmVoxel> slots = fitter_.voxels();
   for (std::uint32_t i = 0; i < count; ++i) {
     slots[i] = blob_em::packVoxel(voxels.positions[i].cast<double>(), voxels.colours[i].cast<double>(), voxels.weights[i]);
   }
   fitter_.setVoxelCount(count);
-  written_ = stored;
+  written_ = &chosen;
 }
 
 namespace {
@@ -181,7 +196,7 @@ BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector
   }
   // Every start for prune_after iterations, then only the best `keep` for the rest.
   const std::uint32_t iterations = fit_options_.iterations;
-  const bool frame_fit = detail == Detail::kFrame;
+  const bool frame_fit = detail == Detail::kFrame;  // else a search's, or one that has to be right
   const auto keep = static_cast<std::uint32_t>(frame_fit ? 1 : options_.search_keep > 0 ? options_.search_keep : hypotheses);
   const int prune_after = frame_fit ? options_.prune_after : options_.search_prune_after;
   bool prune = hypotheses > keep && prune_after > 0 && static_cast<std::uint32_t>(prune_after) < iterations;

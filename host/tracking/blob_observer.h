@@ -55,6 +55,9 @@ struct ObserverOptions {
   int prune_after = 1;
   int search_keep = 0;
   int search_prune_after = 1;  // a search's fits: every start this many iterations, then search_keep
+  // A search's fits (Detail::kSearch) run on every k-th voxel, each standing for k (weight k);
+  // its best start is then fitted again on every voxel. 1: every voxel.
+  int search_stride = 1;
   double outlier_weight = 0.05;  // the visual hull's ghost volume, for blob EM
   double lost_gain = 0.25;       // nats per voxel over one Gaussian; below: lost
   // D_KL(F_h‖G_h) of the chosen start above which every start was wrong: EM had to pull the
@@ -86,7 +89,8 @@ struct ObserverOptions {
 // with searches on every voxel: studio phrase 137, 143 / 177, 257 (seeds 1, 2); CMU 60_12
 // 195 / 221, 94_13 462 / 452, 135_04 238 / 228 (seed 1). Single runs of the VLMM tracker swing
 // by 100 mm and more with any change, but the studio's phrase got worse at both seeds.
-enum class Detail { kFrame, kFull };
+// kSearch, every search_stride-th voxel, for the many starts of a search.
+enum class Detail { kFrame, kFull, kSearch };
 
 // Whether a frame's hull can hold a body at all.
 enum class Presence { kBody, kTooFewVoxels, kTooMuchHull, kCameraDark };
@@ -133,6 +137,7 @@ class BlobObserver {
   };
   static double singleGaussianLogLikelihood(const VoxelSummary& voxels);
   Detailed detailedVoxels(const Voxels& voxels, int block) const;  // the summary of `block`³ blocks
+  Detailed everyKthVoxel(const Voxels& voxels, int k) const;       // weight k each
   const Detailed& detailed(Detail detail) const;
   void writeVoxels(Detail detail, std::uint32_t hypotheses);  // into the fitter, sized for them
 
@@ -142,8 +147,8 @@ class BlobObserver {
   ObserverOptions options_;
   blob_em::FitOptions fit_options_;
   bool loaded_ = false;            // a frame holding a body is loaded
-  Detailed full_, summary_;        // its voxels; their summary, when fit_block > 1
-  std::optional<Detail> written_;  // which of them is in the fitter's buffer
+  Detailed full_, summary_, search_;  // its voxels; their summary (fit_block > 1); the search's (search_stride > 1)
+  const Detailed* written_ = nullptr;  // which of them is in the fitter's buffer
 };
 
 }  // namespace pirouette::tracking

@@ -115,7 +115,7 @@ void Tracker::search(const Voxels& voxels, const Eigen::VectorXd* tracked, Frame
     }
   }
   std::vector<double> scores;
-  BlobFit best = observer_.fit(poses, &scores, Detail::kFull);
+  BlobFit best = observer_.fit(poses, &scores, Detail::kSearch);
   std::vector<int> order(poses.size());
   std::iota(order.begin(), order.end(), 0);
   std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return scores[a] > scores[b]; });
@@ -133,7 +133,8 @@ void Tracker::search(const Voxels& voxels, const Eigen::VectorXd* tracked, Frame
     ++candidates;
   }
   const int refined = refineBestStarts(voxels, poses, order, candidates);
-  if (refined > 0) best = observer_.fit({poses[order[0]]}, nullptr, Detail::kFull);
+  // The observed blobs of the lead from every voxel (the search's may have been on a subset).
+  if (refined > 0 || options_.observation.search_stride > 1) best = observer_.fit({poses[order[0]]}, nullptr, Detail::kFull);
   // Bias toward the best starts by rank (scale-free): weight halves every 2 ranks.
   std::vector<double> rank_scores(poses.size());
   std::vector<bool> is_refined(poses.size(), false);

@@ -85,5 +85,47 @@ TEST(BlobObserver, APrunedFitEndsWhereTheWholeFitOfTheChosenStartEnds) {
   }
 }
 
+// A search on every k-th voxel (weight k) stands for one on every voxel: the same start chosen,
+// the same starts left out as explaining the voxels too poorly, the chosen fit's blobs within
+// 8 cm (a hand's blob has ~50 voxels, a quarter of them place its mean ~1.5 cm per axis apart
+// from all of them, and five EM iterations have not converged: measured up to 5 cm). Its L/N is not the whole search's: fitted to a quarter of the voxels, the
+// mixture explains them ~0.1 nats better (in-sample optimism, ~parameters / 2 voxels), the same
+// for every start, so the ranking keeps; the tracker fits the lead again on every voxel. A
+// frame's fit still reads every voxel.
+TEST(BlobObserver, ASearchOnEveryKthVoxelChoosesAsTheWholeSearchDoes) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
+  Eigen::VectorXd truth = body.restPose();
+  truth.head<4>() << rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), 0.95, rng.uniform(-M_PI, M_PI);
+  const Voxels voxels = testing::drawBodyVoxels(body, appearance, truth, 8000, 0.05, rng);
+  Eigen::VectorXd turned = truth, near = truth, bent = truth;
+  turned[3] += 1.5;
+  near.head<3>() += Eigen::Vector3d(0.02, -0.01, 0.01);
+  bent[body::kRootDofs + 12] += 0.8;
+  bent.head<3>() += Eigen::Vector3d(0.1, 0.0, -0.05);
+  const std::vector<Eigen::VectorXd> starts = {turned, bent, near};
+  ObserverOptions whole_options, strided_options;
+  strided_options.search_stride = 4;
+  blob_em::BlobFitterCpu whole_fitter, strided_fitter;
+  BlobObserver whole(body, appearance, whole_fitter, whole_options), strided(body, appearance, strided_fitter, strided_options);
+  ASSERT_EQ(whole.load(voxels), Presence::kBody);
+  ASSERT_EQ(strided.load(voxels), Presence::kBody);
+  std::vector<double> expected_scores, actual_scores;
+  const BlobFit expected = whole.fit(starts, &expected_scores, Detail::kSearch);
+  const BlobFit actual = strided.fit(starts, &actual_scores, Detail::kSearch);
+  EXPECT_EQ(expected.hypothesis, 2);
+  EXPECT_EQ(actual.hypothesis, expected.hypothesis);
+  ASSERT_EQ(actual_scores.size(), expected_scores.size());
+  for (std::size_t h = 0; h < starts.size(); ++h) EXPECT_EQ(std::isfinite(actual_scores[h]), std::isfinite(expected_scores[h])) << "start " << h;
+  ASSERT_EQ(actual.blobs.size(), expected.blobs.size());
+  for (std::size_t j = 0; j < expected.blobs.size(); ++j)
+    EXPECT_LT((actual.blobs[j].shape.mean - expected.blobs[j].shape.mean).norm(), 0.08) << "blob " << j;
+  // A frame's fit is not the search's: it reads every voxel, as the whole observer's does.
+  const BlobFit frame_expected = whole.fit({near}), frame_actual = strided.fit({near});
+  EXPECT_DOUBLE_EQ(frame_actual.log_likelihood, frame_expected.log_likelihood);
+}
+
 }  // namespace
 }  // namespace pirouette::tracking
