@@ -15,21 +15,43 @@
 namespace pirouette::tracking {
 namespace {
 
+// The built-in body standing at a random place and heading, its voxels drawn from the layout's
+// blobs.
+struct Scene {
+  const body::BodyModel& body = body::BodyModel::builtin();
+  vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
+  Eigen::VectorXd truth;
+  Voxels voxels;
+};
+
+Scene randomScene(Rng& rng, int voxel_count) {
+  Scene scene;
+  scene.truth = scene.body.restPose();
+  scene.truth.head<4>() << rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), 0.95, rng.uniform(-M_PI, M_PI);
+  scene.voxels = testing::drawBodyVoxels(scene.body, scene.appearance, scene.truth, voxel_count, 0.05, rng);
+  return scene;
+}
+
+// Three starts: the truth turned by `turn`, nudged by `nudge`, and with a thigh bent by `bend`
+// and moved 5–10 cm.
+std::vector<Eigen::VectorXd> threeStarts(const Scene& scene, double turn, double nudge, double bend) {
+  Eigen::VectorXd turned = scene.truth, near = scene.truth, bent = scene.truth;
+  turned[3] += turn;
+  near.head<3>() += Eigen::Vector3d(nudge, -0.01, 0.01);
+  bent[body::kRootDofs + 12] += bend;
+  bent.head<3>() += Eigen::Vector3d(bend / 8, 0.0, -0.05);
+  return {turned, near, bent};
+}
+
 TEST(BlobObserver, APrunedFitEndsWhereTheWholeFitOfTheChosenStartEnds) {
   PIROUETTE_FRESH_SEED(seed);
   Rng rng(seed);
-  const body::BodyModel& body = body::BodyModel::builtin();
-  const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
-  Eigen::VectorXd truth = body.restPose();
-  truth.head<4>() << rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), 0.95, rng.uniform(-M_PI, M_PI);
-  const Voxels voxels = testing::drawBodyVoxels(body, appearance, truth, 6000, 0.05, rng);
+  const Scene scene = randomScene(rng, 6000);
+  const body::BodyModel& body = scene.body;
+  const vision::AppearanceModel& appearance = scene.appearance;
+  const Voxels& voxels = scene.voxels;
   // The start nearest the truth second, so the chosen start is not the first.
-  Eigen::VectorXd turned = truth, near = truth, bent = truth;
-  turned[3] += 0.5;
-  near.head<3>() += Eigen::Vector3d(0.01, -0.01, 0.01);
-  bent[body::kRootDofs + 12] += 0.6;
-  bent.head<3>() += Eigen::Vector3d(0.05, 0.0, -0.05);
-  const std::vector<Eigen::VectorXd> starts = {turned, near, bent};
+  const std::vector<Eigen::VectorXd> starts = threeStarts(scene, 0.5, 0.01, 0.6);
 
   ObserverOptions whole_options, pruned_options;
   whole_options.prune_after = 0;
@@ -95,17 +117,12 @@ TEST(BlobObserver, APrunedFitEndsWhereTheWholeFitOfTheChosenStartEnds) {
 TEST(BlobObserver, ASearchOnEveryKthVoxelChoosesAsTheWholeSearchDoes) {
   PIROUETTE_FRESH_SEED(seed);
   Rng rng(seed);
-  const body::BodyModel& body = body::BodyModel::builtin();
-  const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
-  Eigen::VectorXd truth = body.restPose();
-  truth.head<4>() << rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), 0.95, rng.uniform(-M_PI, M_PI);
-  const Voxels voxels = testing::drawBodyVoxels(body, appearance, truth, 8000, 0.05, rng);
-  Eigen::VectorXd turned = truth, near = truth, bent = truth;
-  turned[3] += 1.5;
-  near.head<3>() += Eigen::Vector3d(0.02, -0.01, 0.01);
-  bent[body::kRootDofs + 12] += 0.8;
-  bent.head<3>() += Eigen::Vector3d(0.1, 0.0, -0.05);
-  const std::vector<Eigen::VectorXd> starts = {turned, bent, near};
+  const Scene scene = randomScene(rng, 8000);
+  const body::BodyModel& body = scene.body;
+  const vision::AppearanceModel& appearance = scene.appearance;
+  const Voxels& voxels = scene.voxels;
+  const std::vector<Eigen::VectorXd> starts = threeStarts(scene, 1.5, 0.02, 0.8);
+  const Eigen::VectorXd& near = starts[1];
   ObserverOptions whole_options, strided_options;
   strided_options.search_stride = 4;
   blob_em::BlobFitterCpu whole_fitter, strided_fitter;
@@ -115,7 +132,7 @@ TEST(BlobObserver, ASearchOnEveryKthVoxelChoosesAsTheWholeSearchDoes) {
   std::vector<double> expected_scores, actual_scores;
   const BlobFit expected = whole.fit(starts, &expected_scores, Detail::kSearch);
   const BlobFit actual = strided.fit(starts, &actual_scores, Detail::kSearch);
-  EXPECT_EQ(expected.hypothesis, 2);
+  EXPECT_EQ(expected.hypothesis, 1);
   EXPECT_EQ(actual.hypothesis, expected.hypothesis);
   ASSERT_EQ(actual_scores.size(), expected_scores.size());
   for (std::size_t h = 0; h < starts.size(); ++h) EXPECT_EQ(std::isfinite(actual_scores[h]), std::isfinite(expected_scores[h])) << "start " << h;
