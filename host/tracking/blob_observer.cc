@@ -95,10 +95,11 @@ BlobObserver::Detailed BlobObserver::everyKthVoxel(const Voxels& voxels, int k) 
   Detailed detailed;
   VoxelSummary& picked = detailed.voxels;
   picked.block_size = options_.voxel;
-  for (std::size_t i = 0; i < voxels.size(); i += static_cast<std::size_t>(k)) {
+  const std::size_t stride = static_cast<std::size_t>(k);
+  for (std::size_t i = 0; i < voxels.size(); i += stride) {
     picked.positions.push_back(voxels.positions[i]);
     picked.colours.push_back(voxels.colours[i]);
-    picked.weights.push_back(static_cast<float>(k));
+    picked.weights.push_back(static_cast<float>(std::min(stride, voxels.size() - i)));  // the weights sum to the voxels
   }
   detailed.single = singleGaussianLogLikelihood(picked);
   return detailed;

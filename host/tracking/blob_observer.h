@@ -42,9 +42,10 @@ struct ObserverOptions {
   // arms' squared colour–position correlation is 0.61–0.63 after one iteration, 0.09–0.26
   // after five. At an estimated pose EM must be free to move the blobs onto the body.
   int learn_iterations = 1;
-  // Fits run every start for this many EM iterations, then only the best (by BlobObserver::fit's
-  // choice, then by likelihood) for the rest: one in a frame's fit, search_keep in a search (0:
-  // a search fits every start to the end); 0: every start runs every iteration. Measured with 1
+  // A frame's fit runs every start for this many EM iterations, then only the best (by
+  // BlobObserver::fit's choice, then by likelihood) for the rest; 0: every start runs every
+  // iteration. (A search does the same with search_prune_after and keeps the best search_keep;
+  // search_keep 0: a search fits every start to the end.) Measured with 1
   // (VLMM, 150 frames): in a frame's fit the start chosen after one iteration was the one chosen
   // after five on all 968 frames of seed 1 on the studio's test phrase and CMU 60_12, 94_13,
   // 135_04 (always the last estimate). In searches pruning hurts: with every start fitted (after
@@ -70,14 +71,15 @@ struct ObserverOptions {
   double max_hull_volume = 0.6;  // m³
   double voxel = 0.02;           // m, the hull's voxel size
   // Every frame's blob EM runs on blocks of fit_block³ voxels merged into one weighted voxel
-  // (tracking/voxel_summary.h); 1: on the voxels themselves. Searches and appearance learning
-  // always fit every voxel. 1 by default: 2 makes the tracker ~1.4× faster, but on the studio's
+  // (tracking/voxel_summary.h); 1: on the voxels themselves. Appearance learning and the search's
+  // lead always fit every voxel (the search's starts every search_stride-th). 1 by default: 2 makes the tracker ~1.4× faster, but on the studio's
   // test phrase and CMU 60_12 its error grew (see Detail).
   int fit_block = 1;
 };
 
 // Which voxels a fit runs on. kFrame, the summary of fit_block³ blocks, for the fits of every
-// frame; kFull, every voxel, for what has to be right once: searches and appearance learning.
+// frame; kFull, every voxel, for what has to be right once: appearance learning and a search's
+// lead (kSearch below: its many starts).
 // Measured with fit_block = 2 on lavapipe (bench track, studio's test phrase, 1000 particles,
 // frames 0:40 with frame 0's search, before prune_after): blob EM per frame 31 → 7 ms, the
 // tracker 11 → 16 fps.
@@ -89,7 +91,7 @@ struct ObserverOptions {
 // with searches on every voxel: studio phrase 137, 143 / 177, 257 (seeds 1, 2); CMU 60_12
 // 195 / 221, 94_13 462 / 452, 135_04 238 / 228 (seed 1). Single runs of the VLMM tracker swing
 // by 100 mm and more with any change, but the studio's phrase got worse at both seeds.
-// kSearch, every search_stride-th voxel, for the many starts of a search.
+// kSearch, every search_stride-th voxel (every voxel by default), for the many starts of a search.
 enum class Detail { kFrame, kFull, kSearch };
 
 // Whether a frame's hull can hold a body at all.

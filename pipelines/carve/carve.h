@@ -85,7 +85,7 @@ class VoxelCarver {
   std::vector<vision::Camera> camera_models_;
   CarveGrid grid_;
   bool static_dirty_ = true;
-  std::vector<Voxel> sort_scratch_;  // run()'s, kept so a frame allocates nothing
+  std::vector<Voxel> sort_scratch_;  // run()'s, kept so the sort seldom allocates
 };
 
 // Voxels in increasing cell order (a radix sort; cells are unique, and anything beyond the

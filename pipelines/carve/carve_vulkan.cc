@@ -46,7 +46,7 @@ void CarveVulkan::upload(bool static_inputs_changed) {
         gpu::Buffer(*context_, 2 * std::size_t{params_.max_cells} * sizeof(std::uint32_t), gpu::BufferRole::kInput),
         gpu::Buffer(*context_, sizeof(CarveState), gpu::BufferRole::kReadback),
         gpu::Buffer(*context_, std::size_t{params_.max_voxels} * sizeof(Voxel), gpu::BufferRole::kReadback),
-        std::nullopt});
+        std::nullopt, std::nullopt});
     pipeline_.bind(CARVE_BINDING_CAMERAS, buffers_->cameras);
     pipeline_.bind(CARVE_BINDING_PIXELS, buffers_->pixels);
     pipeline_.bind(CARVE_BINDING_BACKGROUND, buffers_->background);

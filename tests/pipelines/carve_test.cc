@@ -225,7 +225,9 @@ TEST(Carve, VoxelsAreSortedByCell) {
   for (const std::uint32_t cell : cells) voxels.push_back({cell, cell * 2654435761u, cell ^ 0x5555u, ~cell});
   std::vector<Voxel> expected = voxels;  // std::set gave them in order
   std::shuffle(voxels.begin(), voxels.end(), rng);
-  std::vector<Voxel> scratch;
+  std::vector<Voxel> scratch(7, Voxel{1, 2, 3, 4}), none;  // a used scratch is overwritten
+  sortByCell(none, scratch);
+  EXPECT_TRUE(none.empty());
   sortByCell(voxels, scratch);
   ASSERT_EQ(voxels.size(), expected.size());
   for (std::size_t v = 0; v < voxels.size(); ++v) {

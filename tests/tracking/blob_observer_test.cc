@@ -88,6 +88,7 @@ TEST(BlobObserver, APrunedFitEndsWhereTheWholeFitOfTheChosenStartEnds) {
   for (const int search_prune_after : {1, 2}) {
     SCOPED_TRACE(::testing::Message() << "a search pruned after " << search_prune_after);
     ObserverOptions search_options = pruned_options;
+    search_options.prune_after = 0;  // so only search_prune_after can prune the search
     search_options.search_prune_after = search_prune_after;
     blob_em::BlobFitterCpu search_fitter;
     BlobObserver search(body, appearance, search_fitter, search_options);
@@ -110,10 +111,11 @@ TEST(BlobObserver, APrunedFitEndsWhereTheWholeFitOfTheChosenStartEnds) {
 // A search on every k-th voxel (weight k) stands for one on every voxel: the same start chosen,
 // the same starts left out as explaining the voxels too poorly, the chosen fit's blobs within
 // 8 cm (a hand's blob has ~50 voxels, a quarter of them place its mean ~1.5 cm per axis apart
-// from all of them, and five EM iterations have not converged: measured up to 5 cm). Its L/N is not the whole search's: fitted to a quarter of the voxels, the
-// mixture explains them ~0.1 nats better (in-sample optimism, ~parameters / 2 voxels), the same
-// for every start, so the ranking keeps; the tracker fits the lead again on every voxel. A
-// frame's fit still reads every voxel.
+// from all of them, and five EM iterations have not converged: measured up to 5 cm). Its L/N
+// is not the whole search's: fitted to a quarter of the voxels, the mixture explains them ~0.1
+// nats better (in-sample optimism, ~parameters / 2 voxels), the same for every start, so the
+// ranking keeps; the tracker fits the lead again on every voxel. A frame's fit still reads
+// every voxel.
 TEST(BlobObserver, ASearchOnEveryKthVoxelChoosesAsTheWholeSearchDoes) {
   PIROUETTE_FRESH_SEED(seed);
   Rng rng(seed);
@@ -132,16 +134,20 @@ TEST(BlobObserver, ASearchOnEveryKthVoxelChoosesAsTheWholeSearchDoes) {
   std::vector<double> expected_scores, actual_scores;
   const BlobFit expected = whole.fit(starts, &expected_scores, Detail::kSearch);
   const BlobFit actual = strided.fit(starts, &actual_scores, Detail::kSearch);
+  EXPECT_EQ(strided_fitter.voxelCount(), 2000u) << "the search fitted every 4th voxel";
+  EXPECT_EQ(whole_fitter.voxelCount(), 8000u);
   EXPECT_EQ(expected.hypothesis, 1);
   EXPECT_EQ(actual.hypothesis, expected.hypothesis);
   ASSERT_EQ(actual_scores.size(), expected_scores.size());
-  for (std::size_t h = 0; h < starts.size(); ++h) EXPECT_EQ(std::isfinite(actual_scores[h]), std::isfinite(expected_scores[h])) << "start " << h;
+  for (std::size_t h = 0; h < starts.size(); ++h)
+    EXPECT_EQ(std::isfinite(actual_scores[h]), std::isfinite(expected_scores[h])) << "start " << h;
   ASSERT_EQ(actual.blobs.size(), expected.blobs.size());
   for (std::size_t j = 0; j < expected.blobs.size(); ++j)
     EXPECT_LT((actual.blobs[j].shape.mean - expected.blobs[j].shape.mean).norm(), 0.08) << "blob " << j;
   // A frame's fit is not the search's: it reads every voxel, as the whole observer's does.
   const BlobFit frame_expected = whole.fit({near}), frame_actual = strided.fit({near});
   EXPECT_DOUBLE_EQ(frame_actual.log_likelihood, frame_expected.log_likelihood);
+  EXPECT_EQ(strided_fitter.voxelCount(), 8000u);
 }
 
 }  // namespace
