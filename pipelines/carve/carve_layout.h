@@ -18,9 +18,9 @@
 // each within 0.05 ms of the kept version, or slower): row bitmasks and popcounts for the spans
 // (one read a row), the background statistics pre-divided (no division in the test), a cheaper
 // outline span (slopes and offsets per slab), the camera loop made uniform across invocations,
-// the children loop not unrolled, workgroups of 32 or 128, and a finest voxel's colour taken
-// while it is tested from the pixel under its projected corners' centre (the finest level
-// 2.83 → 3.18 ms). What the finest level's 2.83 ms are (hacks that change the answer): the
+// the children loop not unrolled, the classify loop unrolled by four, workgroups of 32 or 128,
+// and a finest voxel's colour taken while it is tested from the pixel under its projected
+// corners' centre (the finest level 2.83 → 3.18 ms). What the finest level's 2.83 ms are (hacks that change the answer): the
 // painted-pixel rule ~1.0, the colours 0.4, the lens distortion 0.2, an empty dispatch of its 39
 // workgroups 0.4.
 
