@@ -43,9 +43,13 @@
 // reaches past the outline, so half of it could be foreground while most of the voxel's own
 // pixels were background.)
 //
-// Dispatches per frame: classify, sum the columns, then one per level (2 + levels below the
-// coarse one + 1), all in one command buffer. Each level sizes the next one's indirect dispatch as it keeps
-// cells (atomicMax of the groups needed), so nothing runs between levels.
+// Dispatches per frame: classify, sum the columns (shaders/carve_classify.comp), then one per
+// level (shaders/carve.comp; 2 + levels below the coarse one + 1), all in one command buffer.
+// Two shaders because lavapipe runs a small shader's invocations faster: with the levels' code
+// in the same shader, classify and the sums took 0.93 and 0.50 ms, alone 0.75 and 0.23 (bench
+// hull, the whole carve 0.25–0.4 ms faster, binaries alternated). Each level sizes the next
+// one's indirect dispatch as it keeps cells (atomicMax of the groups needed), so nothing runs
+// between levels.
 //
 // Binding 0: cameras. 1: pixels, RGBA8 per pixel, all cameras one after another, with the
 // given silhouette in alpha (255 = foreground). 2: background statistics per pixel (same

@@ -18,7 +18,10 @@ void copyInto(gpu::Buffer& buffer, const std::vector<T>& values) {
 }  // namespace
 
 CarveVulkan::CarveVulkan(std::shared_ptr<const gpu::Context> context)
-    : context_(std::move(context)), pipeline_(*context_, {"carve", CARVE_BINDINGS, sizeof(CarveParams)}), batch_(*context_) {
+    : context_(std::move(context)),
+      classify_pipeline_(*context_, {"carve_classify", CARVE_BINDINGS, sizeof(CarveParams)}),
+      pipeline_(*context_, {"carve", CARVE_BINDINGS, sizeof(CarveParams)}),
+      batch_(*context_) {
   // A one-camera, one-pixel, one-voxel carve in silhouette mode.
   CarveParams params{};
   params.origin_voxel = {-0.5f, -0.5f, 0.5f, 1.0f};
@@ -47,12 +50,15 @@ void CarveVulkan::upload(bool static_inputs_changed) {
         gpu::Buffer(*context_, sizeof(CarveState), gpu::BufferRole::kReadback),
         gpu::Buffer(*context_, std::size_t{params_.max_voxels} * sizeof(Voxel), gpu::BufferRole::kReadback),
         std::nullopt, std::nullopt});
-    pipeline_.bind(CARVE_BINDING_CAMERAS, buffers_->cameras);
-    pipeline_.bind(CARVE_BINDING_PIXELS, buffers_->pixels);
-    pipeline_.bind(CARVE_BINDING_BACKGROUND, buffers_->background);
-    pipeline_.bind(CARVE_BINDING_CELLS, buffers_->cells);
-    pipeline_.bind(CARVE_BINDING_STATE, buffers_->state);
-    pipeline_.bind(CARVE_BINDING_VOXELS, buffers_->voxels);
+    // Both pipelines have the one layout of carve_layout.h (each shader reads only its part).
+    for (gpu::ComputePipeline* pipeline : {&classify_pipeline_, &pipeline_}) {
+      pipeline->bind(CARVE_BINDING_CAMERAS, buffers_->cameras);
+      pipeline->bind(CARVE_BINDING_PIXELS, buffers_->pixels);
+      pipeline->bind(CARVE_BINDING_BACKGROUND, buffers_->background);
+      pipeline->bind(CARVE_BINDING_CELLS, buffers_->cells);
+      pipeline->bind(CARVE_BINDING_STATE, buffers_->state);
+      pipeline->bind(CARVE_BINDING_VOXELS, buffers_->voxels);
+    }
     copyInto(buffers_->background, background_);
   }
   // The windows (and so the tables' size) change with the grid; the classify and column passes
@@ -64,8 +70,10 @@ void CarveVulkan::upload(bool static_inputs_changed) {
   if (!buffers_->counts || buffers_->counts->bytes() < entries * sizeof(std::uint32_t)) {
     buffers_->counts.emplace(*context_, entries * sizeof(std::uint32_t), gpu::BufferRole::kInput);
     buffers_->row_counts.emplace(*context_, entries * sizeof(std::uint32_t), gpu::BufferRole::kInput);
-    pipeline_.bind(CARVE_BINDING_COUNTS, *buffers_->counts);
-    pipeline_.bind(CARVE_BINDING_ROW_COUNTS, *buffers_->row_counts);
+    for (gpu::ComputePipeline* pipeline : {&classify_pipeline_, &pipeline_}) {
+      pipeline->bind(CARVE_BINDING_COUNTS, *buffers_->counts);
+      pipeline->bind(CARVE_BINDING_ROW_COUNTS, *buffers_->row_counts);
+    }
   }
   copyInto(buffers_->cameras, cameras_);
   copyInto(buffers_->pixels, pixels_);
@@ -93,11 +101,11 @@ CarveResult CarveVulkan::evaluate() {
   batch_.beginStage(time_each_dispatch_ ? "classify" : "carve");
   CarveParams params = params_;
   params.mode = CARVE_MODE_CLASSIFY;
-  batch_.dispatch(pipeline_, gpu::CommandBatch::bytesOf(params), groups(rows), static_cast<std::uint32_t>(cameras_.size()));
+  batch_.dispatch(classify_pipeline_, gpu::CommandBatch::bytesOf(params), groups(rows), static_cast<std::uint32_t>(cameras_.size()));
   batch_.barrier();
   next_stage("sum columns");
   params.mode = CARVE_MODE_SUM_COLUMNS;
-  batch_.dispatch(pipeline_, gpu::CommandBatch::bytesOf(params), groups(columns + 1), static_cast<std::uint32_t>(cameras_.size()));
+  batch_.dispatch(classify_pipeline_, gpu::CommandBatch::bytesOf(params), groups(columns + 1), static_cast<std::uint32_t>(cameras_.size()));
   params.mode = CARVE_MODE_TEST;
   for (std::uint32_t level = 0; level <= levels; ++level) {
     batch_.barrier();

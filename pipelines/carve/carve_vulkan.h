@@ -10,8 +10,8 @@
 
 namespace pirouette::carve {
 
-// shaders/carve.comp: two dispatches classify the pixels into each camera's row counts and
-// summed-area table, then
+// shaders/carve_classify.comp: two dispatches classify the pixels into each camera's row counts
+// and summed-area table; then shaders/carve.comp:
 // one dispatch per level, the levels after the first sized by the device itself (indirect
 // dispatch), all in one command buffer, one submit, no read-back between levels.
 class CarveVulkan final : public VoxelCarver {
@@ -48,7 +48,8 @@ class CarveVulkan final : public VoxelCarver {
   };
 
   std::shared_ptr<const gpu::Context> context_;  // outlives the members below
-  gpu::ComputePipeline pipeline_;
+  gpu::ComputePipeline classify_pipeline_;  // shaders/carve_classify.comp: the tables
+  gpu::ComputePipeline pipeline_;           // shaders/carve.comp: the levels
   gpu::CommandBatch batch_;
   std::optional<Buffers> buffers_;
   bool time_each_dispatch_ = false;
