@@ -2,8 +2,8 @@
 // The carve's first two dispatches (pipelines/carve/carve_layout.h): the pixels of every camera's
 // window classified as foreground or background into its row counts (CARVE_MODE_CLASSIFY), then
 // the row counts summed down the columns into its summed-area table (CARVE_MODE_SUM_COLUMNS).
-// Apart from carve.comp's levels because lavapipe runs a small shader's invocations faster: in
-// the one shader with the levels they took 0.93 and 0.50 ms, alone 0.75 and 0.23.
+// Apart from the levels' shaders because lavapipe runs a small shader's invocations faster: in
+// one shader with the levels they took 0.93 and 0.50 ms, alone 0.75 and 0.23.
 // pipelines/carve/carve_cpu.cc's buildTables is the same classification on the CPU.
 #extension GL_GOOGLE_include_directive : require
 

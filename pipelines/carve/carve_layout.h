@@ -1,5 +1,5 @@
 // Buffers of the carve pass (hierarchical colour visual hull, paper §5.2), shared by
-// shaders/carve.comp and the host classes.
+// shaders/carve_classify.comp, shaders/common/carve_levels.glsl and the host classes.
 //
 // First the pixels: in each camera, only those inside its window (the rectangle the whole grid
 // projects to, with a margin; pixels nobody looks at are never classified) are classified
@@ -44,12 +44,14 @@
 // pixels were background.)
 //
 // Dispatches per frame: classify, sum the columns (shaders/carve_classify.comp), then one per
-// level (shaders/carve.comp; 2 + levels below the coarse one + 1), all in one command buffer.
-// Two shaders because lavapipe runs a small shader's invocations faster: with the levels' code
-// in the same shader, classify and the sums took 0.93 and 0.50 ms, alone 0.75 and 0.23 (bench
-// hull, the whole carve 0.25–0.4 ms faster, binaries alternated). Each level sizes the next
-// one's indirect dispatch as it keeps cells (atomicMax of the groups needed), so nothing runs
-// between levels.
+// level (shaders/carve.comp above the finest, shaders/carve_finest.comp for it, both
+// shaders/common/carve_levels.glsl; 2 + levels below the coarse one + 1), all in one command
+// buffer. Three shaders because lavapipe runs a small shader's invocations faster: with the
+// levels' code in the same shader, classify and the sums took 0.93 and 0.50 ms, alone 0.75 and
+// 0.23; with the finest level's painted-pixel and colour code in theirs, levels 0–2 took 0.32 /
+// 0.17 / 0.41 ms, without it 0.22 / 0.14 / 0.31 (bench hull, binaries alternated: the carve 4.8
+// → 4.5 → 4.2 ms). Each level sizes the next one's indirect dispatch as it keeps cells
+// (atomicMax of the groups needed), so nothing runs between levels.
 //
 // Binding 0: cameras. 1: pixels, RGBA8 per pixel, all cameras one after another, with the
 // given silhouette in alpha (255 = foreground). 2: background statistics per pixel (same

@@ -21,8 +21,10 @@ CarveVulkan::CarveVulkan(std::shared_ptr<const gpu::Context> context)
     : context_(std::move(context)),
       classify_pipeline_(*context_, {"carve_classify", CARVE_BINDINGS, sizeof(CarveParams)}),
       pipeline_(*context_, {"carve", CARVE_BINDINGS, sizeof(CarveParams)}),
+      finest_pipeline_(*context_, {"carve_finest", CARVE_BINDINGS, sizeof(CarveParams)}),
       batch_(*context_) {
-  // A one-camera, one-pixel, one-voxel carve in silhouette mode.
+  // One-camera, one-pixel carves in silhouette mode: a 1 m voxel with no level above it (the
+  // finest shader at level 0), then 0.5 m voxels below it (both level shaders).
   CarveParams params{};
   params.origin_voxel = {-0.5f, -0.5f, 0.5f, 1.0f};
   params.coarse_dims = {1, 1, 1, 0};
@@ -35,6 +37,10 @@ CarveVulkan::CarveVulkan(std::shared_ptr<const gpu::Context> context)
   camera.row0 = {1, 0, 0, 0}, camera.row1 = {0, 1, 0, 0}, camera.row2 = {0, 0, 1, 0};
   camera.image = {0, 1, 1, 0};
   camera.window = {0, 0, 1, 1};
+  setInputs(params, {camera}, {0xff000000u}, {});
+  run();
+  params.origin_voxel.w = 0.5f;
+  params.coarse_dims.w = 1;
   setInputs(params, {camera}, {0xff000000u}, {});
   run();
 }
@@ -51,7 +57,7 @@ void CarveVulkan::upload(bool static_inputs_changed) {
         gpu::Buffer(*context_, std::size_t{params_.max_voxels} * sizeof(Voxel), gpu::BufferRole::kReadback),
         std::nullopt, std::nullopt});
     // Both pipelines have the one layout of carve_layout.h (each shader reads only its part).
-    for (gpu::ComputePipeline* pipeline : {&classify_pipeline_, &pipeline_}) {
+    for (gpu::ComputePipeline* pipeline : {&classify_pipeline_, &pipeline_, &finest_pipeline_}) {
       pipeline->bind(CARVE_BINDING_CAMERAS, buffers_->cameras);
       pipeline->bind(CARVE_BINDING_PIXELS, buffers_->pixels);
       pipeline->bind(CARVE_BINDING_BACKGROUND, buffers_->background);
@@ -70,7 +76,7 @@ void CarveVulkan::upload(bool static_inputs_changed) {
   if (!buffers_->counts || buffers_->counts->bytes() < entries * sizeof(std::uint32_t)) {
     buffers_->counts.emplace(*context_, entries * sizeof(std::uint32_t), gpu::BufferRole::kInput);
     buffers_->row_counts.emplace(*context_, entries * sizeof(std::uint32_t), gpu::BufferRole::kInput);
-    for (gpu::ComputePipeline* pipeline : {&classify_pipeline_, &pipeline_}) {
+    for (gpu::ComputePipeline* pipeline : {&classify_pipeline_, &pipeline_, &finest_pipeline_}) {
       pipeline->bind(CARVE_BINDING_COUNTS, *buffers_->counts);
       pipeline->bind(CARVE_BINDING_ROW_COUNTS, *buffers_->row_counts);
     }
@@ -111,10 +117,11 @@ CarveResult CarveVulkan::evaluate() {
     batch_.barrier();
     next_stage(fmt::format("level {}", level));
     params.level = level;
+    gpu::ComputePipeline& level_pipeline = level == levels ? finest_pipeline_ : pipeline_;
     if (level == 0)
-      batch_.dispatch(pipeline_, gpu::CommandBatch::bytesOf(params), groups(blocks));
+      batch_.dispatch(level_pipeline, gpu::CommandBatch::bytesOf(params), groups(blocks));
     else
-      batch_.dispatchIndirect(pipeline_, gpu::CommandBatch::bytesOf(params), buffers_->state,
+      batch_.dispatchIndirect(level_pipeline, gpu::CommandBatch::bytesOf(params), buffers_->state,
                               offsetof(CarveState, levels) + (level - 1) * sizeof(CarveLevelState) + offsetof(CarveLevelState, groups_x));
   }
   batch_.endStage();

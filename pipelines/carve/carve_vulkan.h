@@ -11,7 +11,7 @@
 namespace pirouette::carve {
 
 // shaders/carve_classify.comp: two dispatches classify the pixels into each camera's row counts
-// and summed-area table; then shaders/carve.comp:
+// and summed-area table; then shaders/carve.comp and carve_finest.comp:
 // one dispatch per level, the levels after the first sized by the device itself (indirect
 // dispatch), all in one command buffer, one submit, no read-back between levels.
 class CarveVulkan final : public VoxelCarver {
@@ -49,7 +49,8 @@ class CarveVulkan final : public VoxelCarver {
 
   std::shared_ptr<const gpu::Context> context_;  // outlives the members below
   gpu::ComputePipeline classify_pipeline_;  // shaders/carve_classify.comp: the tables
-  gpu::ComputePipeline pipeline_;           // shaders/carve.comp: the levels
+  gpu::ComputePipeline pipeline_;           // shaders/carve.comp: the levels above the finest
+  gpu::ComputePipeline finest_pipeline_;    // shaders/carve_finest.comp: the finest level
   gpu::CommandBatch batch_;
   std::optional<Buffers> buffers_;
   bool time_each_dispatch_ = false;
