@@ -91,7 +91,7 @@ target_link_libraries(pirouette_vision PUBLIC nlohmann_json::nlohmann_json)
 
 # --- pirouette_compute: the Vulkan layer, the compute passes and their CPU references -------
 pirouette_add_shaders(pirouette_shaders
-  SOURCES shaders/particle_kl.comp shaders/particle_pose_kl.comp shaders/carve.comp shaders/carve_finest.comp shaders/carve_classify.comp shaders/blob_em_accumulate.comp shaders/blob_em_update.comp
+  SOURCES shaders/particle_kl.comp shaders/particle_pose_kl.comp shaders/carve.comp shaders/carve_finest.comp shaders/carve_classify.comp shaders/blob_em_expect.comp shaders/blob_em_accumulate.comp shaders/blob_em_update.comp
   INCLUDE_DIRS "${CMAKE_CURRENT_SOURCE_DIR}")
 
 add_library(pirouette_compute STATIC

@@ -1,5 +1,6 @@
 // Buffers of the blob_em pass (EM of colour blobs on voxels, paper §5.3), shared by
-// shaders/blob_em_accumulate.comp, shaders/blob_em_update.comp and the host classes.
+// shaders/blob_em_expect.comp, blob_em_accumulate.comp, blob_em_update.comp (the first two through
+// shaders/common/blob_em_pass.glsl) and the host classes.
 //
 // Binding 0: voxels, position, colour and weight, in the caller's order.
 // Binding 1: blobs, 2 × H × B, hypothesis-major within each half (BLOB_EM_BLOB_INDEX): first the
@@ -10,11 +11,15 @@
 //            host sums the last one, times the voxels' weights, in double for L.
 // Binding 3: partial sums of the M-step's statistics, one EmPartial per tile × hypothesis × blob.
 //
-// One fit is one command buffer: per iteration an accumulate dispatch (one workgroup per tile of
-// BLOB_EM_TILE_VOXELS voxels and group of BLOB_EM_HYPOTHESES_PER_GROUP hypotheses: E-step and
-// partial statistics) and an update
-// dispatch (one workgroup per hypothesis: sums the tiles' partials, M-step); then a last
-// accumulate dispatch in likelihood mode (E-step only) scores the returned blobs.
+// One fit is one command buffer: per iteration an expect dispatch (shaders/blob_em_expect.comp,
+// one workgroup per tile of BLOB_EM_TILE_VOXELS voxels and group of
+// BLOB_EM_HYPOTHESES_PER_GROUP hypotheses: the E-step), an accumulate dispatch
+// (blob_em_accumulate.comp, the same workgroups: the tiles' partial statistics) and an update
+// dispatch (one workgroup per hypothesis: sums the tiles' partials, M-step); then a last expect
+// dispatch scores the returned blobs. (The E-step and the statistics were one shader with a
+// barrier between them; as two, each without the other's code, the bench's default fit took
+// 22.6 ms instead of 26.1, the tracker's pruned schedule 11.2 instead of 12.7, binaries
+// alternated: lavapipe runs a small shader's invocations faster, see carve_layout.h.)
 //
 // Laid out for lavapipe, where a workgroup is one thread running SIMD groups of 8 invocations:
 // arithmetic is vectorised, a load whose address is the same for every invocation costs one scalar

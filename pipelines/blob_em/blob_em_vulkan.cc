@@ -29,6 +29,7 @@ EmParams paramsFor(const FitOptions& options, uint32_t voxels, uint32_t hypothes
 
 BlobFitterVulkan::BlobFitterVulkan(std::shared_ptr<const gpu::Context> context)
     : context_(std::move(context)),
+      expect_(*context_, {"blob_em_expect", BLOB_EM_BINDINGS, sizeof(EmParams)}),
       accumulate_(*context_, {"blob_em_accumulate", BLOB_EM_BINDINGS, sizeof(EmParams)}),
       update_(*context_, {"blob_em_update", BLOB_EM_BINDINGS, sizeof(EmParams)}),
       batch_(*context_) {
@@ -50,7 +51,7 @@ void BlobFitterVulkan::allocate() {
                            gpu::Buffer(*context_, 2 * blobs * sizeof(EmBlob), gpu::BufferRole::kReadback),
                            gpu::Buffer(*context_, voxels * hypotheses_ * sizeof(float), gpu::BufferRole::kReadback),
                            gpu::Buffer(*context_, tiles * blobs * sizeof(EmPartial), gpu::BufferRole::kInput)});
-  for (gpu::ComputePipeline* pipeline : {&accumulate_, &update_}) {
+  for (gpu::ComputePipeline* pipeline : {&expect_, &accumulate_, &update_}) {
     pipeline->bind(BLOB_EM_BINDING_VOXELS, buffers_->voxels);
     pipeline->bind(BLOB_EM_BINDING_BLOBS, buffers_->blobs);
     pipeline->bind(BLOB_EM_BINDING_DENSITIES, buffers_->densities);
@@ -82,6 +83,8 @@ void BlobFitterVulkan::record(const FitOptions& options) {
   for (uint32_t iteration = 0; iteration < options.iterations; ++iteration) {
     params.previous_offset = iteration == 0 ? 0 : fitted_offset;
     params.mode = BLOB_EM_MODE_FIT;
+    batch_.dispatch(expect_, gpu::CommandBatch::bytesOf(params), tiles, groups);
+    batch_.barrier();
     batch_.dispatch(accumulate_, gpu::CommandBatch::bytesOf(params), tiles, groups);
     batch_.barrier();
     batch_.dispatch(update_, gpu::CommandBatch::bytesOf(params), fitted_hypotheses_);
@@ -89,7 +92,7 @@ void BlobFitterVulkan::record(const FitOptions& options) {
   }
   params.previous_offset = options.iterations == 0 ? 0 : fitted_offset;
   params.mode = BLOB_EM_MODE_LIKELIHOOD;
-  batch_.dispatch(accumulate_, gpu::CommandBatch::bytesOf(params), tiles, groups);
+  batch_.dispatch(expect_, gpu::CommandBatch::bytesOf(params), tiles, groups);
   batch_.endStage();
 }
 

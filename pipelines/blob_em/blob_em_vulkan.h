@@ -10,10 +10,10 @@
 
 namespace pirouette::blob_em {
 
-// shaders/blob_em_accumulate.comp and blob_em_update.comp: per iteration an accumulate dispatch
-// (one workgroup per tile of voxels and group of 16 hypotheses) and an update dispatch (one per hypothesis), then one
-// accumulate dispatch for the log-likelihood; every hypothesis and iteration in one command
-// buffer, one submit.
+// shaders/blob_em_expect.comp, blob_em_accumulate.comp and blob_em_update.comp: per iteration an
+// expect and an accumulate dispatch (one workgroup per tile of voxels and group of 16
+// hypotheses) and an update dispatch (one per hypothesis), then one expect dispatch for the
+// log-likelihood; every hypothesis and iteration in one command buffer, one submit.
 class BlobFitterVulkan final : public BlobFitter {
  public:
   // Creates the pipelines and runs a one-voxel fit, so lavapipe compiles the shaders at
@@ -24,7 +24,7 @@ class BlobFitterVulkan final : public BlobFitter {
   std::span<EmBlob> initialBlobs() override;
   std::string name() const override { return "vulkan"; }
   std::vector<StageTiming> timings() const override { return batch_.stageTimings(); }
-  static uint32_t dispatchesPerFit(uint32_t iterations) { return 2 * iterations + 1; }
+  static uint32_t dispatchesPerFit(uint32_t iterations) { return 3 * iterations + 1; }
 
  protected:
   void allocate() override;
@@ -42,6 +42,7 @@ class BlobFitterVulkan final : public BlobFitter {
   void readResults(uint32_t iterations);
 
   std::shared_ptr<const gpu::Context> context_;  // outlives the members below
+  gpu::ComputePipeline expect_;
   gpu::ComputePipeline accumulate_;
   gpu::ComputePipeline update_;
   gpu::CommandBatch batch_;

@@ -535,7 +535,7 @@ TEST(BlobEmBench, JsonHasBothBackendsAndTheyAgree) {
   ASSERT_EQ(result.exit_code, 0) << result.err;
   const auto report = nlohmann::json::parse(result.out);
   EXPECT_EQ(report["voxels"], 2000);
-  EXPECT_EQ(report["vulkan"]["dispatches_per_fit"], 7);
+  EXPECT_EQ(report["vulkan"]["dispatches_per_fit"], 10);  // 3 iterations × (expect, accumulate, update) + the last expect
   EXPECT_GT(report["cpu"]["median_ms"].get<double>(), 0.0);
   EXPECT_GT(report["vulkan"]["device_median_ms"].get<double>(), 0.0);
   EXPECT_NEAR(report["vulkan"]["best_log_likelihood_per_voxel"].get<double>(),
