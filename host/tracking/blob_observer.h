@@ -72,8 +72,9 @@ struct ObserverOptions {
   double voxel = 0.02;           // m, the hull's voxel size
   // Every frame's blob EM runs on blocks of fit_block³ voxels merged into one weighted voxel
   // (tracking/voxel_summary.h); 1: on the voxels themselves. Appearance learning and the search's
-  // lead always fit every voxel (the search's starts every search_stride-th). 1 by default: 2 makes the tracker ~1.4× faster, but on the studio's
-  // test phrase and CMU 60_12 its error grew (see Detail).
+  // lead always fit every voxel (the search's starts every search_stride-th). 1 by default: 2
+  // makes the tracker ~1.4× faster, but on the studio's test phrase and CMU 60_12 its error grew
+  // (see Detail).
   int fit_block = 1;
 };
 

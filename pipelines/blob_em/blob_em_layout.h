@@ -65,8 +65,6 @@
 #define BLOB_EM_PARTIAL_INDEX(tile, hypothesis, blob, hypothesis_count, blob_count) \
   (((tile) * (hypothesis_count) + (hypothesis)) * (blob_count) + (blob))
 
-#define BLOB_EM_MODE_FIT 0u         // accumulate: E-step and the statistics of the M-step
-#define BLOB_EM_MODE_LIKELIHOOD 1u  // accumulate: E-step only, for the log-likelihood
 
 // A responsibility below e^-30 ≈ 1e-13 is dropped on the device: it moves no statistic by more
 // than N·1e-13, far below float rounding.
@@ -122,7 +120,7 @@ struct EmParams {
   uint blob_count;
   uint tile_count;
   uint previous_offset;    // where the blobs the dispatch starts from are in binding 1: 0 or H·B
-  uint mode;               // accumulate: BLOB_EM_MODE_*
+  uint reserved;           // unused (the E-step and the statistics are separate shaders)
   uint use_outlier;        // 1: the outlier component is on (π₀ > 0)
   float outlier_log_term;  // ln π₀ + ln u
   float shape_floor;       // s²/12 (m²), added to Σ's diagonal

@@ -82,7 +82,6 @@ void BlobFitterVulkan::record(const FitOptions& options) {
   batch_.beginStage("blob_em");
   for (uint32_t iteration = 0; iteration < options.iterations; ++iteration) {
     params.previous_offset = iteration == 0 ? 0 : fitted_offset;
-    params.mode = BLOB_EM_MODE_FIT;
     batch_.dispatch(expect_, gpu::CommandBatch::bytesOf(params), tiles, groups);
     batch_.barrier();
     batch_.dispatch(accumulate_, gpu::CommandBatch::bytesOf(params), tiles, groups);
@@ -91,7 +90,6 @@ void BlobFitterVulkan::record(const FitOptions& options) {
     batch_.barrier();
   }
   params.previous_offset = options.iterations == 0 ? 0 : fitted_offset;
-  params.mode = BLOB_EM_MODE_LIKELIHOOD;
   batch_.dispatch(expect_, gpu::CommandBatch::bytesOf(params), tiles, groups);
   batch_.endStage();
 }
