@@ -18,6 +18,9 @@
 // as an offset at the true poses; with the layout, --learn-frames 0, the refinement holds the
 // lean as the tracker's does); the line then ends with refine_joint_shift_mm_avg=… and
 // refine_offset_mm=x,y,z.
+// With --layout the appearance learns the layout's blobs' geometry and weights only (no
+// split/merge: colours are the clothes', geometry the body's) and OUT/layout.txt gets them as
+// the blob lines of a body file: how assets/body/default.body's layout was measured.
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
@@ -59,6 +62,7 @@ struct BlobsCli {
   int em_block = tracking::ObserverOptions().fit_block;
   int overlay_frame = -1;  // -1: the first fitted frame
   bool refine = false;
+  bool layout = false;  // learn the layout's geometry only; write OUT/layout.txt
   bool force = false;
 };
 
@@ -159,6 +163,7 @@ class BlobsRun {
     fs::create_directories(out);
     const int changes = cli_.appearance.empty() && cli_.learn_frames > 0 ? learn(first, std::min(end, first + cli_.learn_frames)) : 0;
     observer_.appearance().save(out / "appearance.txt", subject_);
+    if (cli_.layout) writeLayout(out / "layout.txt", first, std::min(end, first + cli_.learn_frames));
     std::ofstream jsonl(out / "blobs.jsonl", std::ios::trunc);
     if (!jsonl) throw Error(fmt::format("{}: cannot write", (out / "blobs.jsonl").string()));
     const int overlay_frame = cli_.overlay_frame >= 0 ? cli_.overlay_frame : first;
@@ -203,7 +208,18 @@ class BlobsRun {
       frames.push_back(carve(frame));
       poses.push_back(poseAt(poses_, frame, cli_.poses));
     }
-    return observer_.learnAppearance(frames, poses);
+    vision::SplitMergeOptions split_merge;
+    split_merge.split = !cli_.layout;
+    return observer_.learnAppearance(frames, poses, split_merge);
+  }
+
+  void writeLayout(const fs::path& path, int first, int end) const {
+    std::ofstream out(path);
+    out << fmt::format("# The layout measured by `pirouette blobs {} --frames {}:{} --learn-frames {} --layout` at the {} poses:\n"
+                       "# one EM step from the body model's layout per frame, averaged in the bones' frames.\n",
+                       cli_.sequence, first, end, end - first, cli_.poses == "truth" ? "true" : "given")
+        << observer_.appearance().layoutLines(subject_);
+    if (!out.flush()) throw Error(fmt::format("{}: cannot write", path.string()));
   }
 
   Json fitFrame(int frame, const fs::path& overlay) {
@@ -319,8 +335,12 @@ void addBlobsCommand(CLI::App& app, const GlobalOptions& global) {
   blobs->add_option("--voxel", cli->voxel, "Visual hull voxel size (m)")->check(CLI::Range(0.002, 0.5))->capture_default_str();
   blobs->add_option("--foreground", cli->foreground, "auto | silhouettes | background")->capture_default_str();
   blobs->add_flag("--refine", cli->refine, "Also refine every given pose by articulated EM and report how far the joints move");
+  blobs->add_flag("--layout", cli->layout,
+                  "Learn the layout's blob geometry only (no split/merge) and write it as a body file's blob lines, OUT/layout.txt");
   blobs->add_flag("--force", cli->force, "Write into a non-empty output folder");
   blobs->callback([cli, &global] {
+    if (cli->layout && (!cli->appearance.empty() || cli->learn_frames == 0))
+      throw Error("blobs: --layout learns the layout, so it takes neither --appearance nor --learn-frames 0");
     io::checkOutputFolder(cli->output, cli->force);
     BlobsRun(global, *cli).run();
   });

@@ -67,13 +67,20 @@ BodyModel BodyModel::parse(std::string_view text, const std::string& source_name
       segment.dofs.push_back(static_cast<int>(model.dofs_.size()));
       model.dofs_.push_back(std::move(dof));
     } else if (kind == "blob") {
-      file.expectFieldCount(line, 6);
+      // Five values, or eight with the offset across the bone and the weight.
+      if (line.fields.size() != 6 && line.fields.size() != 9)
+        file.fail(line, fmt::format("'blob' takes 5 or 8 fields, found {}", line.fields.size() - 1));
       BlobLayout blob;
       blob.segment = model.findSegment(line.fields[1]);
       if (blob.segment < 0) file.fail(line, fmt::format("segment '{}' is not defined above", line.fields[1]));
       blob.offset = file.number(line, 2);
       blob.sigma = file.vector3(line, 3);
       if (!(blob.sigma.array() > 0).all()) file.fail(line, "blob sizes must be > 0");
+      if (line.fields.size() == 9) {
+        blob.across = {file.number(line, 6), file.number(line, 7)};
+        blob.weight = file.number(line, 8);
+        if (!(blob.weight > 0)) file.fail(line, "a blob's weight must be > 0");
+      }
       model.blobs_.push_back(blob);
     } else {
       file.fail(line, fmt::format("unknown entry '{}' (expected segment, dof or blob)", kind));

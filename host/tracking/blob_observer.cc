@@ -262,7 +262,8 @@ std::string BlobObserver::lostReason(const BlobFit& fit) const {
   return {};
 }
 
-int BlobObserver::learnAppearance(const std::vector<Voxels>& frames, const std::vector<Eigen::VectorXd>& poses) {
+int BlobObserver::learnAppearance(const std::vector<Voxels>& frames, const std::vector<Eigen::VectorXd>& poses,
+                                  const vision::SplitMergeOptions& split_merge) {
   if (frames.size() != poses.size()) throw Error("appearance learning needs one pose per frame");
   constexpr int kRounds = 3;  // a split settles in one more round; more would only shuffle
   int total = 0;
@@ -276,7 +277,7 @@ int BlobObserver::learnAppearance(const std::vector<Voxels>& frames, const std::
       fits.push_back(fit({poses[f]}, nullptr, Detail::kFull).blobs);
     }
     if (fits.empty()) throw Error("appearance learning: no frame holds a body");
-    const int changes = appearance_.learn(subject_, segment_frames, fits);
+    const int changes = appearance_.learn(subject_, segment_frames, fits, split_merge);
     total += changes;
     spdlog::info("appearance: round {}: {} blobs, {} split or merged", round + 1, appearance_.size(), changes);
     if (changes == 0) break;

@@ -126,8 +126,10 @@ class BlobObserver {
   std::string lostReason(const BlobFit& fit) const;
 
   // Learns the appearance from frames whose poses are known, in rounds of fit → learn until the
-  // split/merge settles. Returns the number of blobs split or merged in all.
-  int learnAppearance(const std::vector<Voxels>& frames, const std::vector<Eigen::VectorXd>& poses);
+  // split/merge settles (one round when nothing splits: with split_merge.split false, the
+  // layout's blobs measured). Returns the number of blobs split or merged in all.
+  int learnAppearance(const std::vector<Voxels>& frames, const std::vector<Eigen::VectorXd>& poses,
+                      const vision::SplitMergeOptions& split_merge = {});
 
   const vision::AppearanceModel& appearance() const { return appearance_; }
   const ObserverOptions& options() const { return options_; }

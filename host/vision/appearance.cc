@@ -149,8 +149,9 @@ AppearanceModel AppearanceModel::fromLayout(const body::BodyModel& body) {
     AppearanceBlob blob;
     blob.segment = layout.segment;
     blob.offset = layout.offset;
+    blob.across = layout.across;
     blob.sigma = layout.sigma;
-    blob.weight = layout.sigma.prod();  // a filled ellipsoid's voxels ∝ its volume
+    blob.weight = layout.weight > 0 ? layout.weight : layout.sigma.prod();  // a filled ellipsoid's voxels ∝ its volume
     model.blobs_.push_back(blob);
   }
   if (model.blobs_.empty()) throw Error("the body model has no blob layout");
@@ -215,7 +216,7 @@ int AppearanceModel::learn(const body::BodyModel& body, const std::vector<std::v
     }
     adopt(blob, e);
     const double step = 2 * kStepPerSlope * e.colour_slope.norm();
-    if (e.correlation > options.split_correlation && step > options.min_colour_step) {
+    if (options.split && e.correlation > options.split_correlation && step > options.min_colour_step) {
       const auto [near, far] = split(blob, e, body.segments()[blob.segment].bone.norm());
       next.push_back(near);
       next.push_back(far);
@@ -243,6 +244,15 @@ int AppearanceModel::learn(const body::BodyModel& body, const std::vector<std::v
   learned_ = true;
   prepare(body);
   return changes;
+}
+
+std::string AppearanceModel::layoutLines(const body::BodyModel& body) const {
+  std::string text = "# blob SEGMENT OFFSET_ALONG_BONE(fraction) SIGMA_ALONG SIGMA_ACROSS_1 SIGMA_ACROSS_2 ACROSS_1 ACROSS_2 (m) WEIGHT\n";
+  for (const AppearanceBlob& b : blobs_) {
+    text += fmt::format("blob {:<11} {:7.4f} {:.4f} {:.4f} {:.4f} {:7.4f} {:7.4f} {:.4f}\n", body.segments()[b.segment].name, b.offset,
+                        b.sigma.x(), b.sigma.y(), b.sigma.z(), b.across.x(), b.across.y(), b.weight);
+  }
+  return text;
 }
 
 void AppearanceModel::save(const std::filesystem::path& path, const body::BodyModel& body) const {

@@ -43,6 +43,7 @@ struct AppearanceBlob {
 };
 
 struct SplitMergeOptions {
+  bool split = true;               // false: no blob splits (so none merges): the layout's blobs measured
   double split_correlation = 0.4;  // split above this squared colour–position correlation
   double min_colour_step = 0.1;    // … and the colour step between the halves is at least this (RGB)
   double merge_distance = 1.0;     // merge split blobs whose colours are < this many σ apart
@@ -51,12 +52,16 @@ struct SplitMergeOptions {
 
 class AppearanceModel {
  public:
-  // The body file's blob layout, colour unknown (a broad grey Gaussian), weights ∝ volume.
+  // The body file's blob layout, colour unknown (a broad grey Gaussian), weights as the file
+  // gives them, else ∝ volume.
   static AppearanceModel fromLayout(const body::BodyModel& body);
   // Throws Error "path:line: what is wrong" on malformed files.
   static AppearanceModel load(const std::filesystem::path& path, const body::BodyModel& body);
   static AppearanceModel parse(std::string_view text, const std::string& source_name, const body::BodyModel& body);
   void save(const std::filesystem::path& path, const body::BodyModel& body) const;
+  // The blobs' geometry and weights as the blob lines of a body file (body/body_model.h), with
+  // the comment line naming their fields: a layout measured at known poses.
+  std::string layoutLines(const body::BodyModel& body) const;
 
   const std::vector<AppearanceBlob>& blobs() const { return blobs_; }
   std::size_t size() const { return blobs_.size(); }

@@ -47,6 +47,22 @@ TEST(BodyModel, BuiltinIsThePapersModel) {
   EXPECT_FALSE(model.blobs().empty());
 }
 
+// A blob line has its offset along the bone and sizes, and may add its offset across the bone
+// and its weight.
+TEST(BodyModel, BlobLinesMayPlaceTheBlobOffTheBoneAndWeighIt) {
+  const BodyModel model = BodyModel::parse(
+      "pirouette-body 1\nsegment pelvis - 0 0 0 0 0 0.1\nsegment leg pelvis 0 0 0 0 0 -0.4\n"
+      "blob leg 0.5 0.1 0.05 0.04\nblob leg 0.25 0.1 0.05 0.04 0.01 -0.02 0.3\n",
+      "m.body");
+  ASSERT_EQ(model.blobs().size(), 2u);
+  EXPECT_EQ(model.blobs()[0].across, Eigen::Vector2d::Zero());
+  EXPECT_EQ(model.blobs()[0].weight, 0.0);  // not given: the appearance weighs it by its volume
+  EXPECT_EQ(model.blobs()[1].segment, 1);
+  EXPECT_EQ(model.blobs()[1].offset, 0.25);
+  EXPECT_EQ(model.blobs()[1].across, Eigen::Vector2d(0.01, -0.02));
+  EXPECT_EQ(model.blobs()[1].weight, 0.3);
+}
+
 TEST(BodyModel, MalformedFilesGiveFileLineErrors) {
   const std::string header = "pirouette-body 1\nsegment pelvis - 0 0 0 0 0 0.1\nsegment leg pelvis 0 0 0 0 0 -0.4\n";
   const std::vector<std::pair<std::string, std::string>> cases = {
@@ -60,6 +76,8 @@ TEST(BodyModel, MalformedFilesGiveFileLineErrors) {
       {header + "dof pelvis a x 0 10\n", "m.body:4: the root's 6 DOFs are fixed"},
       {header + "blob leg 0.5 0.1 0 0.1\n", "m.body:4: blob sizes must be > 0"},
       {header + "segment leg pelvis 0 0 0\n", "m.body:4: 'segment' takes 8 fields, found 5"},
+      {header + "blob leg 0.5 0.1 0.1 0.1 0.01 0.02\n", "m.body:4: 'blob' takes 5 or 8 fields, found 7"},
+      {header + "blob leg 0.5 0.1 0.1 0.1 0.01 0.02 0\n", "m.body:4: a blob's weight must be > 0"},
   };
   for (const auto& [text, expected] : cases) {
     try {

@@ -7,13 +7,16 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <iterator>
 #include <numeric>
+#include <sstream>
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 
 #include "body/body_model.h"
+#include "core/embedded_assets.h"
 #include "io/track_output.h"
 #include "support/run_cli.h"
 #include "vision/appearance.h"
@@ -175,6 +178,44 @@ TEST_F(CliBlobs, TheSleeveSplitsAndPlainSegmentsDoNot) {
   // One blob each in the body file's layout (forearms: two), and so after learning.
   for (const char* plain : {"l_thigh", "r_thigh", "l_shin", "r_shin", "l_foot", "r_foot"}) EXPECT_EQ(blobs[plain].size(), 1u) << plain;
   for (const char* plain : {"l_forearm", "r_forearm"}) EXPECT_EQ(blobs[plain].size(), 2u) << plain;
+}
+
+// --layout measures the layout's geometry: no split, so the sleeves keep one blob each, and
+// OUT/layout.txt holds the learned blobs as a body file's blob lines, which give back the same
+// appearance geometry when they replace the built-in layout.
+TEST_F(CliBlobs, LayoutWritesTheLearnedGeometryAsBodyFileBlobLines) {
+  const fs::path out = dir_ / "layout";
+  const auto result = runCli("blobs " + (dir_ / "seq").string() + " -o " + out.string() + " --frames 0:8 --layout");
+  ASSERT_EQ(result.exit_code, 0) << result.err;
+  const body::BodyModel& builtin = body::BodyModel::builtin();
+  const vision::AppearanceModel learned = vision::AppearanceModel::load(out / "appearance.txt", builtin);
+  ASSERT_EQ(learned.size(), builtin.blobs().size());  // nothing split
+
+  std::string text;  // the built-in body file with the measured blob lines instead of its own
+  std::istringstream body_file{std::string(embeddedAsset("body/default.body"))};
+  for (std::string line; std::getline(body_file, line);)
+    if (line.rfind("blob ", 0) != 0) text += line + "\n";
+  std::ifstream layout_file(out / "layout.txt");
+  ASSERT_TRUE(layout_file) << "no layout.txt";
+  text += std::string(std::istreambuf_iterator<char>(layout_file), {});
+  const body::BodyModel measured = body::BodyModel::parse(text, "measured.body");
+  const vision::AppearanceModel layout = vision::AppearanceModel::fromLayout(measured);
+  ASSERT_EQ(layout.size(), learned.size());
+  double moved = 0;  // how far learning moved the blobs from the built-in layout
+  for (std::size_t i = 0; i < layout.size(); ++i) {
+    const vision::AppearanceBlob &a = layout.blobs()[i], &b = learned.blobs()[i];
+    EXPECT_EQ(a.segment, b.segment) << i;
+    EXPECT_NEAR(a.offset, b.offset, 1e-4) << i;  // the lines' precision
+    EXPECT_LT((a.across - b.across).cwiseAbs().maxCoeff(), 1e-4) << i;
+    EXPECT_LT((a.sigma - b.sigma).cwiseAbs().maxCoeff(), 1e-4) << i;
+    EXPECT_NEAR(a.weight, b.weight, 1e-3) << i;
+    moved = std::max(moved, std::abs(a.offset - builtin.blobs()[i].offset));
+  }
+  EXPECT_GT(moved, 1e-3);
+
+  const auto bad = runCli("blobs " + (dir_ / "seq").string() + " -o " + (dir_ / "bad_layout").string() + " --layout --learn-frames 0");
+  EXPECT_EQ(bad.exit_code, 1);
+  EXPECT_NE(bad.err.find("--layout"), std::string::npos) << bad.err;
 }
 
 // The failure test (tracking/blob_observer.h), rates over the event frames and the others.

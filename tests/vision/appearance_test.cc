@@ -68,11 +68,20 @@ TEST(Appearance, BlobsSitOnTheirBonesWithTheirSizes) {
   ASSERT_EQ(model.size(), body().blobs().size());
   const auto frames = body::forwardKinematics(body(), randomPose(rng));
   const auto placed = model.place(frames);
+  double layout_weights = 0;
+  for (const body::BlobLayout& layout : body().blobs()) layout_weights += layout.weight;
   for (std::size_t i = 0; i < model.size(); ++i) {
     const AppearanceBlob& blob = model.blobs()[i];
+    const body::BlobLayout& layout = body().blobs()[i];
     const body::SegmentFrame& f = frames[blob.segment];
-    // On the line from the joint to the bone's end, at the offset's fraction.
-    EXPECT_LT((placed[i].shape.mean - (f.joint + blob.offset * (f.end - f.joint))).norm(), 1e-9) << i;
+    // At the offset's fraction of the line from the joint to the bone's end, moved off it by
+    // the layout's offset across the bone along the bone frame's e₂ and e₃.
+    const Eigen::Matrix3d bone_frame = f.rotation * boneFrame(body().segments()[blob.segment]);
+    const Eigen::Vector3d expected_mean =
+        f.joint + layout.offset * (f.end - f.joint) + bone_frame.col(1) * layout.across.x() + bone_frame.col(2) * layout.across.y();
+    EXPECT_LT((placed[i].shape.mean - expected_mean).norm(), 1e-9) << i;
+    EXPECT_GT(layout.across.norm(), 0.0) << i;  // the built-in layout was measured: no blob sits exactly on its bone
+    EXPECT_NEAR(blob.weight, layout.weight / layout_weights, 1e-12) << i;
     // Variance σ₁² along the bone, and the three variances as the eigenvalues.
     const Eigen::Vector3d bone = (f.end - f.joint).normalized();
     EXPECT_NEAR(bone.dot(placed[i].shape.cov * bone), blob.sigma.x() * blob.sigma.x(), 1e-12) << i;
@@ -154,6 +163,39 @@ TEST(Appearance, SplitsATwoColouredSegmentAndNotAPlainOne) {
     }
   }
   EXPECT_EQ(model.learn(body(), frames, fits), 0);
+}
+
+// Measuring a layout (SplitMergeOptions::split false): the same two-coloured arm keeps its one
+// blob, which still moves to where its fits were.
+TEST(Appearance, WithoutSplitsTheBlobsKeepTheirNumber) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  AppearanceModel model = AppearanceModel::fromLayout(body());
+  const int arm = body().findSegment("l_upper_arm");
+  const Eigen::Vector3d blue(0.12, 0.30, 0.80), skin(0.86, 0.63, 0.52);
+  std::vector<std::vector<body::SegmentFrame>> frames;
+  std::vector<std::vector<ColourBlob>> fits;
+  for (int f = 0; f < 6; ++f) {
+    frames.push_back(body::forwardKinematics(body(), randomPose(rng)));
+    std::vector<ColourBlob> fit;
+    for (std::size_t i = 0; i < model.size(); ++i) {
+      const bool sleeve = model.blobs()[i].segment == arm;
+      fit.push_back(sampledFit(model, i, frames.back(), [&](double t) { return sleeve && t < 0 ? blue : skin; }, rng));
+    }
+    fits.push_back(fit);
+  }
+  const std::vector<AppearanceBlob> before = model.blobs();
+  SplitMergeOptions no_split;
+  no_split.split = false;
+  EXPECT_EQ(model.learn(body(), frames, fits, no_split), 0);
+  ASSERT_EQ(model.size(), before.size());
+  for (std::size_t i = 0; i < model.size(); ++i) {
+    EXPECT_EQ(model.blobs()[i].segment, before[i].segment) << i;
+    EXPECT_FALSE(model.blobs()[i].from_split) << i;
+    // Fits sampled from the blob itself (600 points): the geometry stays within sampling noise.
+    EXPECT_NEAR(model.blobs()[i].offset, before[i].offset, 0.1) << i;
+  }
+  EXPECT_TRUE(model.learned());
 }
 
 TEST(Appearance, SplitBlobsOfOneColourMergeBack) {
