@@ -41,6 +41,7 @@ struct TrackCli {
   int search_keep = tracking::ObserverOptions().search_keep;
   int search_prune_after = tracking::ObserverOptions().search_prune_after;
   int search_stride = tracking::ObserverOptions().search_stride;
+  int search_refine = tracking::TrackerOptions().refine_starts;
   bool refine = tracking::TrackerOptions().refine_estimate;
   bool force = false;
   // --live
@@ -70,6 +71,7 @@ TrackSessionOptions sessionOptions(const GlobalOptions& global, const TrackCli& 
   options.tracker.observation.search_keep = cli.search_keep;
   options.tracker.observation.search_prune_after = cli.search_prune_after;
   options.tracker.observation.search_stride = cli.search_stride;
+  options.tracker.refine_starts = cli.search_refine;
   options.tracker.refine_estimate = cli.refine;
   options.tracker.seed = global.seed;
   return options;
@@ -251,6 +253,9 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
       ->capture_default_str();
   track->add_option("--search-stride", cli->search_stride, "Searches: fit every start on every K-th voxel (weight K), then the best on every voxel")
       ->check(CLI::Range(1, 16))
+      ->capture_default_str();
+  track->add_option("--search-refine", cli->search_refine, "Searches: refine the best K starts by articulated EM; the best refined leads")
+      ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   track->add_option("--foreground", cli->foreground, "auto | silhouettes | background")->capture_default_str();
   track->add_flag("--refine,!--no-refine", cli->refine,

@@ -57,8 +57,16 @@ struct ObserverOptions {
   int search_keep = 0;
   int search_prune_after = 1;  // a search's fits: every start this many iterations, then search_keep
   // A search's fits (Detail::kSearch) run on every k-th voxel, each standing for k (weight k);
-  // its best start is then fitted again on every voxel. 1: every voxel.
-  int search_stride = 1;
+  // its best start is then fitted again on every voxel. 1: every voxel. 2 since the measured
+  // layout (assets/body/default.body), with 24 refined starts (TrackerOptions::refine_starts),
+  // VLMM, 150 frames: the test phrase 83.5, 82.5, 79.3, 84.6, 79.1, 84.2 mm (seeds 1–6) at
+  // 30.8–32.1 fps (23.2 for seed 1, which lost two frames) against 81.6, 79.1, 98.0, 79.9, 81.8,
+  // 82.3 at 28.4–29.2 with stride 1 and 16 starts; CMU (seeds 1–3) 60_12 195, 141, 200 against
+  // 149, 141, 216, 94_13 261, 290, 261 against 293, 267, 260, 135_04 428, 455, 337 against 428,
+  // 433, 427, at 27–30 / 19–23 / 17–24 fps against 14–26 / 6–15 / 9–15. (With the hand-set
+  // layout and 8 starts, 2 was worse on CMU: 142, 672 and 496 mm on average against 137, 554
+  // and 466.)
+  int search_stride = 2;
   double outlier_weight = 0.05;  // the visual hull's ghost volume, for blob EM
   double lost_gain = 0.25;       // nats per voxel over one Gaussian; below: lost
   // D_KL(F_h‖G_h) of the chosen start above which every start was wrong: EM had to pull the
@@ -92,7 +100,7 @@ struct ObserverOptions {
 // with searches on every voxel: studio phrase 137, 143 / 177, 257 (seeds 1, 2); CMU 60_12
 // 195 / 221, 94_13 462 / 452, 135_04 238 / 228 (seed 1). Single runs of the VLMM tracker swing
 // by 100 mm and more with any change, but the studio's phrase got worse at both seeds.
-// kSearch, every search_stride-th voxel (every voxel by default), for the many starts of a search.
+// kSearch, every search_stride-th voxel (every other voxel by default), for the many starts of a search.
 enum class Detail { kFrame, kFull, kSearch };
 
 // Whether a frame's hull can hold a body at all.

@@ -59,14 +59,16 @@ struct TrackerOptions {
   int hypotheses = 4;           // blob EM per frame: the estimate + VLMM predictions
   int search_headings = 8;      // initialisation/recovery: headings per cluster
   // Initialisation/recovery: the best starts refined by articulated EM (pose_refiner.h).
-  // 16, not 8, since the measured layout (assets/body/default.body): with 8, the recovery from
-  // track_test.cc's jump cut led with the arabesque turned around (L 5.95 against 5.85–5.88
-  // for the best starts at the right heading, 6.20 at the true pose) and stayed ~1 m off; with
-  // 16 it recovers (82.6 mm average max-joint over the take, 80.1 with 32). CMU 94_13, seeds
-  // 1–3: 293, 267, 260 mm with 16 against 636, 617, 637 with 8 and 620, 611, 606 with 32 (60_12
-  // 149, 141, 216 / 178, 137, 145 / 281, 190, 250; 135_04 428, 433, 427 / 500, 214, 172 / 458,
-  // 310, 288); the test phrase's 150 frames, seeds 1–6, 83.8 mm on average against 86.0.
-  int refine_starts = 16;
+  // 24, not 8, since the measured layout (assets/body/default.body) and searches on every other
+  // voxel (ObserverOptions::search_stride 2). With 8, the recovery from track_test.cc's jump
+  // cut led with the arabesque turned around (refined L 5.95 against 5.85–5.88 for the best
+  // starts at the right heading, 6.20 at the true pose: the starts fell short, not the
+  // likelihood) and stayed ~1 m off; 16 recovered on every voxel (82.6 mm average max-joint
+  // over the take) but not on every other one (514 mm); 24 and 32 do (79.4, 79.9). Stride 1:
+  // CMU 94_13, seeds 1–3, 293, 267, 260 mm with 16 against 636, 617, 637 with 8 and 620, 611,
+  // 606 with 32. Stride 2 with 24: 60_12 195, 141, 200; 94_13 261, 290, 261; 135_04 428, 455,
+  // 337 (stride 1 with 16: 149, 141, 216; 293, 267, 260; 428, 433, 427).
+  int refine_starts = 24;
   RefineOptions refine;
   // The estimate refined by articulated EM too, and a share of the particles moved onto it.
   // Measured on CMU 60_12, frames 0–39: VLMM max-joint error 143 → 97 mm, CONDENSATION

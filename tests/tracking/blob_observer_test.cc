@@ -126,6 +126,7 @@ TEST(BlobObserver, ASearchOnEveryKthVoxelChoosesAsTheWholeSearchDoes) {
   const std::vector<Eigen::VectorXd> starts = threeStarts(scene, 1.5, 0.02, 0.8);
   const Eigen::VectorXd& near = starts[1];
   ObserverOptions whole_options, strided_options;
+  whole_options.search_stride = 1;
   strided_options.search_stride = 4;
   blob_em::BlobFitterCpu whole_fitter, strided_fitter;
   BlobObserver whole(body, appearance, whole_fitter, whole_options), strided(body, appearance, strided_fitter, strided_options);
