@@ -18,9 +18,10 @@
 // as an offset at the true poses; with the layout, --learn-frames 0, the refinement holds the
 // lean as the tracker's does); the line then ends with refine_joint_shift_mm_avg=… and
 // refine_offset_mm=x,y,z.
-// With --layout the appearance learns the layout's blobs' geometry and weights only (no
-// split/merge: colours are the clothes', geometry the body's) and OUT/layout.txt gets them as
-// the blob lines of a body file: how assets/body/default.body's layout was measured.
+// With --layout the appearance is learned without split/merge (colours are the clothes',
+// geometry the body's) and OUT/layout.txt gets its geometry and weights as the blob lines of a
+// body file: how assets/body/default.body's layout was measured (from the layout built into the
+// binary: to measure from another, put it in that file and rebuild).
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
@@ -62,7 +63,7 @@ struct BlobsCli {
   int em_block = tracking::ObserverOptions().fit_block;
   int overlay_frame = -1;  // -1: the first fitted frame
   bool refine = false;
-  bool layout = false;  // learn the layout's geometry only; write OUT/layout.txt
+  bool layout = false;  // learn without split/merge; write the geometry to OUT/layout.txt
   bool force = false;
 };
 
@@ -215,9 +216,9 @@ class BlobsRun {
 
   void writeLayout(const fs::path& path, int first, int end) const {
     std::ofstream out(path);
-    out << fmt::format("# The layout measured by `pirouette blobs {} --frames {}:{} --learn-frames {} --layout` at the {} poses:\n"
-                       "# one EM step from the body model's layout per frame, averaged in the bones' frames.\n",
-                       cli_.sequence, first, end, end - first, cli_.poses == "truth" ? "true" : "given")
+    out << fmt::format("# The layout measured by `pirouette blobs {} --frames {}:{} --learn-frames {} --poses {} --voxel {} --layout`:\n"
+                       "# one EM step per frame from the layout built into that binary, averaged in the bones' frames.\n",
+                       cli_.sequence, first, end, end - first, cli_.poses, cli_.voxel)
         << observer_.appearance().layoutLines(subject_);
     if (!out.flush()) throw Error(fmt::format("{}: cannot write", path.string()));
   }
@@ -336,7 +337,7 @@ void addBlobsCommand(CLI::App& app, const GlobalOptions& global) {
   blobs->add_option("--foreground", cli->foreground, "auto | silhouettes | background")->capture_default_str();
   blobs->add_flag("--refine", cli->refine, "Also refine every given pose by articulated EM and report how far the joints move");
   blobs->add_flag("--layout", cli->layout,
-                  "Learn the layout's blob geometry only (no split/merge) and write it as a body file's blob lines, OUT/layout.txt");
+                  "Learn the appearance without split/merge and write its geometry as a body file's blob lines, OUT/layout.txt");
   blobs->add_flag("--force", cli->force, "Write into a non-empty output folder");
   blobs->callback([cli, &global] {
     if (cli->layout && (!cli->appearance.empty() || cli->learn_frames == 0))

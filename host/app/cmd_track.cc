@@ -254,7 +254,7 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
   track->add_option("--search-stride", cli->search_stride, "Searches: fit every start on every K-th voxel (weight K), then the best on every voxel")
       ->check(CLI::Range(1, 16))
       ->capture_default_str();
-  track->add_option("--search-refine", cli->search_refine, "Searches: refine the best K starts by articulated EM; the best refined leads")
+  track->add_option("--search-refine", cli->search_refine, "Searches: refine the best K starts by articulated EM; the best refined leads (0: none, and a lost frame's tracked pose does not compete)")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   track->add_option("--foreground", cli->foreground, "auto | silhouettes | background")->capture_default_str();

@@ -67,7 +67,8 @@ BodyModel BodyModel::parse(std::string_view text, const std::string& source_name
       segment.dofs.push_back(static_cast<int>(model.dofs_.size()));
       model.dofs_.push_back(std::move(dof));
     } else if (kind == "blob") {
-      // Five values, or eight with the offset across the bone and the weight.
+      // The segment and four numbers, or seven with the offset across the bone and the weight;
+      // the same on every blob line, so the weights are all given or all ∝ volume.
       if (line.fields.size() != 6 && line.fields.size() != 9)
         file.fail(line, fmt::format("'blob' takes 5 or 8 fields, found {}", line.fields.size() - 1));
       BlobLayout blob;
@@ -76,7 +77,10 @@ BodyModel BodyModel::parse(std::string_view text, const std::string& source_name
       blob.offset = file.number(line, 2);
       blob.sigma = file.vector3(line, 3);
       if (!(blob.sigma.array() > 0).all()) file.fail(line, "blob sizes must be > 0");
-      if (line.fields.size() == 9) {
+      const bool weighted = line.fields.size() == 9;
+      if (!model.blobs_.empty() && weighted != (model.blobs_.front().weight > 0))
+        file.fail(line, "every blob line gives its offset across the bone and weight, or none does");
+      if (weighted) {
         blob.across = {file.number(line, 6), file.number(line, 7)};
         blob.weight = file.number(line, 8);
         if (!(blob.weight > 0)) file.fail(line, "a blob's weight must be > 0");

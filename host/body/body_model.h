@@ -38,7 +38,7 @@ struct BlobLayout {
   int segment = 0;
   double offset = 0.0;  // along the bone, as a fraction of its length
   Eigen::Vector3d sigma = Eigen::Vector3d::Ones();  // along the bone, then two across it (m)
-  Eigen::Vector2d across = Eigen::Vector2d::Zero();  // off the bone line (m), vision/appearance.h's bone frame
+  Eigen::Vector2d across = Eigen::Vector2d::Zero();  // off the bone line along e₂, e₃ (m), vision/appearance.h's bone frame
   double weight = 0.0;  // relative share of the body's voxels; 0: in proportion to the blob's volume
 };
 

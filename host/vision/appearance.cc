@@ -247,9 +247,10 @@ int AppearanceModel::learn(const body::BodyModel& body, const std::vector<std::v
 }
 
 std::string AppearanceModel::layoutLines(const body::BodyModel& body) const {
-  std::string text = "# blob SEGMENT OFFSET_ALONG_BONE(fraction) SIGMA_ALONG SIGMA_ACROSS_1 SIGMA_ACROSS_2 ACROSS_1 ACROSS_2 (m) WEIGHT\n";
+  std::string text = "# blob SEGMENT OFFSET_ALONG_BONE(fraction) SIGMA_ALONG SIGMA_ACROSS_1 SIGMA_ACROSS_2 ACROSS_2 ACROSS_3 (m) WEIGHT\n";
+  // Sizes and weights to 4 significant digits, never printed as 0 (the parser wants them > 0).
   for (const AppearanceBlob& b : blobs_) {
-    text += fmt::format("blob {:<11} {:7.4f} {:.4f} {:.4f} {:.4f} {:7.4f} {:7.4f} {:.4f}\n", body.segments()[b.segment].name, b.offset,
+    text += fmt::format("blob {:<11} {:7.4f} {:.4g} {:.4g} {:.4g} {:7.4f} {:7.4f} {:.4g}\n", body.segments()[b.segment].name, b.offset,
                         b.sigma.x(), b.sigma.y(), b.sigma.z(), b.across.x(), b.across.y(), b.weight);
   }
   return text;

@@ -48,19 +48,21 @@ TEST(BodyModel, BuiltinIsThePapersModel) {
 }
 
 // A blob line has its offset along the bone and sizes, and may add its offset across the bone
-// and its weight.
+// and its weight (every line or none).
 TEST(BodyModel, BlobLinesMayPlaceTheBlobOffTheBoneAndWeighIt) {
-  const BodyModel model = BodyModel::parse(
-      "pirouette-body 1\nsegment pelvis - 0 0 0 0 0 0.1\nsegment leg pelvis 0 0 0 0 0 -0.4\n"
-      "blob leg 0.5 0.1 0.05 0.04\nblob leg 0.25 0.1 0.05 0.04 0.01 -0.02 0.3\n",
-      "m.body");
-  ASSERT_EQ(model.blobs().size(), 2u);
-  EXPECT_EQ(model.blobs()[0].across, Eigen::Vector2d::Zero());
-  EXPECT_EQ(model.blobs()[0].weight, 0.0);  // not given: the appearance weighs it by its volume
-  EXPECT_EQ(model.blobs()[1].segment, 1);
-  EXPECT_EQ(model.blobs()[1].offset, 0.25);
-  EXPECT_EQ(model.blobs()[1].across, Eigen::Vector2d(0.01, -0.02));
-  EXPECT_EQ(model.blobs()[1].weight, 0.3);
+  const std::string header = "pirouette-body 1\nsegment pelvis - 0 0 0 0 0 0.1\nsegment leg pelvis 0 0 0 0 0 -0.4\n";
+  const BodyModel plain = BodyModel::parse(header + "blob leg 0.5 0.1 0.05 0.04\n", "m.body");
+  ASSERT_EQ(plain.blobs().size(), 1u);
+  EXPECT_EQ(plain.blobs()[0].across, Eigen::Vector2d::Zero());
+  EXPECT_EQ(plain.blobs()[0].weight, 0.0);  // not given: the appearance weighs it by its volume
+  const BodyModel placed =
+      BodyModel::parse(header + "blob pelvis 0 0.1 0.1 0.1 0 0 0.7\nblob leg 0.25 0.1 0.05 0.04 0.01 -0.02 0.3\n", "m.body");
+  ASSERT_EQ(placed.blobs().size(), 2u);
+  EXPECT_EQ(placed.blobs()[1].segment, 1);
+  EXPECT_EQ(placed.blobs()[1].offset, 0.25);
+  EXPECT_EQ(placed.blobs()[1].sigma, Eigen::Vector3d(0.1, 0.05, 0.04));
+  EXPECT_EQ(placed.blobs()[1].across, Eigen::Vector2d(0.01, -0.02));
+  EXPECT_EQ(placed.blobs()[1].weight, 0.3);
 }
 
 TEST(BodyModel, MalformedFilesGiveFileLineErrors) {
@@ -78,6 +80,8 @@ TEST(BodyModel, MalformedFilesGiveFileLineErrors) {
       {header + "segment leg pelvis 0 0 0\n", "m.body:4: 'segment' takes 8 fields, found 5"},
       {header + "blob leg 0.5 0.1 0.1 0.1 0.01 0.02\n", "m.body:4: 'blob' takes 5 or 8 fields, found 7"},
       {header + "blob leg 0.5 0.1 0.1 0.1 0.01 0.02 0\n", "m.body:4: a blob's weight must be > 0"},
+      {header + "blob leg 0.5 0.1 0.1 0.1 0.01 0.02 1\nblob leg 0.2 0.1 0.1 0.1\n",
+       "m.body:5: every blob line gives its offset across the bone and weight, or none does"},
   };
   for (const auto& [text, expected] : cases) {
     try {

@@ -178,6 +178,7 @@ TEST_F(CliBlobs, TheSleeveSplitsAndPlainSegmentsDoNot) {
   // One blob each in the body file's layout (forearms: two), and so after learning.
   for (const char* plain : {"l_thigh", "r_thigh", "l_shin", "r_shin", "l_foot", "r_foot"}) EXPECT_EQ(blobs[plain].size(), 1u) << plain;
   for (const char* plain : {"l_forearm", "r_forearm"}) EXPECT_EQ(blobs[plain].size(), 2u) << plain;
+  EXPECT_FALSE(fs::exists(out / "layout.txt")) << "only --layout writes one";
 }
 
 // --layout measures the layout's geometry: no split, so the sleeves keep one blob each, and
@@ -213,9 +214,12 @@ TEST_F(CliBlobs, LayoutWritesTheLearnedGeometryAsBodyFileBlobLines) {
   }
   EXPECT_GT(moved, 1e-3);
 
-  const auto bad = runCli("blobs " + (dir_ / "seq").string() + " -o " + (dir_ / "bad_layout").string() + " --layout --learn-frames 0");
-  EXPECT_EQ(bad.exit_code, 1);
-  EXPECT_NE(bad.err.find("--layout"), std::string::npos) << bad.err;
+  for (const std::string& args : {std::string(" --learn-frames 0"), " --appearance " + (out / "appearance.txt").string()}) {
+    const auto bad = runCli("blobs " + (dir_ / "seq").string() + " -o " + (dir_ / "bad_layout").string() + " --layout" + args);
+    EXPECT_EQ(bad.exit_code, 1) << args;
+    EXPECT_NE(bad.err.find("--layout learns the layout"), std::string::npos) << bad.err;
+    EXPECT_FALSE(fs::exists(dir_ / "bad_layout")) << "refused before writing anything";
+  }
 }
 
 // The failure test (tracking/blob_observer.h), rates over the event frames and the others.

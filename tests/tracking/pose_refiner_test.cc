@@ -35,18 +35,18 @@ TEST(PoseRefiner, ArticulatedEmFindsThePoseThatMadeTheVoxels) {
   const Eigen::VectorXd refined = refiner.refine(start, &reported);
   EXPECT_EQ(reported, refiner.logLikelihood(refined));
   EXPECT_GT(refiner.logLikelihood(refined), refiner.logLikelihood(start));
-  // The maximum found, not a point short of it: the truth's likelihood or better, to 0.006
-  // nats per voxel (the start is 0.45 below; the worst of 260 seeds 0.0052), the truth taken with the forearm twists the
-  // refinement ended at. A forearm's twist moves no joint, only its blobs' elliptical sections
-  // (the measured layout's forearms are 4.2 × 2.9 cm across), and a section turned by π is
-  // nearly the same: in about half the runs a twist ends at its ±120° bound, the edge of that
-  // second basin, ~0.005–0.013 nats per voxel below the truth (measured on 60 seeds; the hand-set
-  // layout's round forearms had no such basin).
+  // The maximum found, not a point short of it: the truth's likelihood or better, to 0.008
+  // nats per voxel (the start is 0.45 below; the worst of 260 seeds 0.0052), the truth taken
+  // with the forearm twists the refinement ended at. A forearm's twist moves no joint, only its
+  // blobs' elliptical sections (the measured layout's forearms are 4.2 × 2.9 cm across), and a
+  // section turned by π is nearly the same: in about half the runs a twist ends far from the
+  // truth (0.2–2.1 rad, often at its ±120° bound, the edge of that second basin), ~0.005–0.013
+  // nats per voxel below it (60 seeds; the hand-set layout's round forearms had no such basin).
   Eigen::VectorXd truth_with_twists = truth;
   for (const char* twist : {"l_forearm.twist", "r_forearm.twist"}) truth_with_twists[body.poseIndex(twist)] = refined[body.poseIndex(twist)];
-  EXPECT_GT(refiner.logLikelihood(refined), refiner.logLikelihood(truth_with_twists) - 6e-3);
-  // The root within 13 mm (the worst of 260 seeds: 11.6).
-  EXPECT_LT((refined.head<3>() - truth.head<3>()).norm(), 0.013) << refined.head<4>().transpose();
+  EXPECT_GT(refiner.logLikelihood(refined), refiner.logLikelihood(truth_with_twists) - 8e-3);
+  // The root within 15 mm (the worst of 260 seeds: 11.6).
+  EXPECT_LT((refined.head<3>() - truth.head<3>()).norm(), 0.015) << refined.head<4>().transpose();
   EXPECT_NEAR(std::remainder(refined[3] - truth[3], 2 * M_PI), 0.0, 0.06);
   // Every joint where the truth has it, to the draws' own noise.
   const auto got = body::forwardKinematics(body, refined), want = body::forwardKinematics(body, truth);

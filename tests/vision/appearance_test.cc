@@ -80,7 +80,7 @@ TEST(Appearance, BlobsSitOnTheirBonesWithTheirSizes) {
     const Eigen::Vector3d expected_mean =
         f.joint + layout.offset * (f.end - f.joint) + bone_frame.col(1) * layout.across.x() + bone_frame.col(2) * layout.across.y();
     EXPECT_LT((placed[i].shape.mean - expected_mean).norm(), 1e-9) << i;
-    EXPECT_GT(layout.across.norm(), 0.0) << i;  // the built-in layout was measured: no blob sits exactly on its bone
+    EXPECT_GT(layout.across.norm(), 0.0) << i;  // a check of the asset: the measured layout has no blob exactly on its bone
     EXPECT_NEAR(blob.weight, layout.weight / layout_weights, 1e-12) << i;
     // Variance σ₁² along the bone, and the three variances as the eigenvalues.
     const Eigen::Vector3d bone = (f.end - f.joint).normalized();
@@ -90,6 +90,19 @@ TEST(Appearance, BlobsSitOnTheirBonesWithTheirSizes) {
     std::sort(expected.data(), expected.data() + 3);
     EXPECT_LT((eig - expected).cwiseAbs().maxCoeff(), 1e-12) << i;
   }
+}
+
+// A body file without weights: the layout's blobs weigh in proportion to their volumes.
+TEST(Appearance, ALayoutWithoutWeightsWeighsBlobsByVolume) {
+  const body::BodyModel model = body::BodyModel::parse(
+      "pirouette-body 1\nsegment pelvis - 0 0 0 0 0 0.1\nsegment leg pelvis 0 0 0 0 0 -0.4\n"
+      "blob pelvis 0 0.1 0.1 0.1\nblob leg 0.5 0.2 0.05 0.05\n",
+      "m.body");
+  const AppearanceModel layout = AppearanceModel::fromLayout(model);
+  ASSERT_EQ(layout.size(), 2u);
+  EXPECT_NEAR(layout.blobs()[0].weight, 0.001 / (0.001 + 0.0005), 1e-12);
+  EXPECT_NEAR(layout.blobs()[1].weight, 0.0005 / (0.001 + 0.0005), 1e-12);
+  EXPECT_EQ(layout.blobs()[1].across, Eigen::Vector2d::Zero());
 }
 
 // Fits that sit off the bone (the belly in front of the spine) move the model blob there: the
@@ -165,8 +178,8 @@ TEST(Appearance, SplitsATwoColouredSegmentAndNotAPlainOne) {
   EXPECT_EQ(model.learn(body(), frames, fits), 0);
 }
 
-// Measuring a layout (SplitMergeOptions::split false): the same two-coloured arm keeps its one
-// blob, which still moves to where its fits were.
+// Measuring a layout (SplitMergeOptions::split false): the same two-coloured arm that splits by
+// default keeps its one blob, and every blob stays where its fits (drawn from it) put it.
 TEST(Appearance, WithoutSplitsTheBlobsKeepTheirNumber) {
   PIROUETTE_FRESH_SEED(seed);
   Rng rng(seed);
@@ -185,6 +198,9 @@ TEST(Appearance, WithoutSplitsTheBlobsKeepTheirNumber) {
     fits.push_back(fit);
   }
   const std::vector<AppearanceBlob> before = model.blobs();
+  AppearanceModel with_splits = model;  // the same fits split the sleeve by default
+  EXPECT_EQ(with_splits.learn(body(), frames, fits), 1);
+  EXPECT_EQ(with_splits.size(), before.size() + 1);
   SplitMergeOptions no_split;
   no_split.split = false;
   EXPECT_EQ(model.learn(body(), frames, fits, no_split), 0);
