@@ -135,24 +135,38 @@ TEST(Appearance, LearnsWhereBlobsSitAcrossTheBone) {
   for (std::size_t i = 0; i < placed.size(); ++i) EXPECT_LT((placed[i].shape.mean - expected[i].shape.mean).norm(), 1e-9) << i;
 }
 
-// The studio's subject: an upper arm half sleeve (blue) half skin; everything else plain.
+// The studio's subject: an upper arm half sleeve (blue) half skin; everything else plain. Fits
+// of every model blob in six random poses.
+const Eigen::Vector3d kSleeveBlue(0.12, 0.30, 0.80), kSkin(0.86, 0.63, 0.52);
+
+struct SleeveFits {
+  int arm = 0;  // the two-coloured segment
+  std::vector<std::vector<body::SegmentFrame>> frames;
+  std::vector<std::vector<ColourBlob>> fits;
+};
+
+SleeveFits sleeveFits(const AppearanceModel& model, Rng& rng) {
+  SleeveFits out;
+  out.arm = body().findSegment("l_upper_arm");
+  for (int f = 0; f < 6; ++f) {
+    out.frames.push_back(body::forwardKinematics(body(), randomPose(rng)));
+    std::vector<ColourBlob> fit;
+    for (std::size_t i = 0; i < model.size(); ++i) {
+      const bool sleeve = model.blobs()[i].segment == out.arm;
+      fit.push_back(sampledFit(model, i, out.frames.back(), [&](double t) { return sleeve && t < 0 ? kSleeveBlue : kSkin; }, rng));
+    }
+    out.fits.push_back(fit);
+  }
+  return out;
+}
+
 TEST(Appearance, SplitsATwoColouredSegmentAndNotAPlainOne) {
   PIROUETTE_FRESH_SEED(seed);
   Rng rng(seed);
   AppearanceModel model = AppearanceModel::fromLayout(body());
-  const int arm = body().findSegment("l_upper_arm");
-  const Eigen::Vector3d blue(0.12, 0.30, 0.80), skin(0.86, 0.63, 0.52);
-  std::vector<std::vector<body::SegmentFrame>> frames;
-  std::vector<std::vector<ColourBlob>> fits;
-  for (int f = 0; f < 6; ++f) {
-    frames.push_back(body::forwardKinematics(body(), randomPose(rng)));
-    std::vector<ColourBlob> fit;
-    for (std::size_t i = 0; i < model.size(); ++i) {
-      const bool sleeve = model.blobs()[i].segment == arm;
-      fit.push_back(sampledFit(model, i, frames.back(), [&](double t) { return sleeve && t < 0 ? blue : skin; }, rng));
-    }
-    fits.push_back(fit);
-  }
+  SleeveFits sleeve = sleeveFits(model, rng);
+  auto& [arm, frames, fits] = sleeve;
+  const Eigen::Vector3d &blue = kSleeveBlue, &skin = kSkin;
   const std::size_t before = model.size();
   EXPECT_EQ(model.learn(body(), frames, fits), 1);
   ASSERT_EQ(model.size(), before + 1);
@@ -184,19 +198,9 @@ TEST(Appearance, WithoutSplitsTheBlobsKeepTheirNumber) {
   PIROUETTE_FRESH_SEED(seed);
   Rng rng(seed);
   AppearanceModel model = AppearanceModel::fromLayout(body());
-  const int arm = body().findSegment("l_upper_arm");
-  const Eigen::Vector3d blue(0.12, 0.30, 0.80), skin(0.86, 0.63, 0.52);
-  std::vector<std::vector<body::SegmentFrame>> frames;
-  std::vector<std::vector<ColourBlob>> fits;
-  for (int f = 0; f < 6; ++f) {
-    frames.push_back(body::forwardKinematics(body(), randomPose(rng)));
-    std::vector<ColourBlob> fit;
-    for (std::size_t i = 0; i < model.size(); ++i) {
-      const bool sleeve = model.blobs()[i].segment == arm;
-      fit.push_back(sampledFit(model, i, frames.back(), [&](double t) { return sleeve && t < 0 ? blue : skin; }, rng));
-    }
-    fits.push_back(fit);
-  }
+  const SleeveFits sleeve = sleeveFits(model, rng);
+  const auto& frames = sleeve.frames;
+  const auto& fits = sleeve.fits;
   const std::vector<AppearanceBlob> before = model.blobs();
   AppearanceModel with_splits = model;  // the same fits split the sleeve by default
   EXPECT_EQ(with_splits.learn(body(), frames, fits), 1);
@@ -219,7 +223,7 @@ TEST(Appearance, SplitBlobsOfOneColourMergeBack) {
   Rng rng(seed);
   AppearanceModel model = AppearanceModel::fromLayout(body());
   const int arm = body().findSegment("l_upper_arm");
-  const Eigen::Vector3d blue(0.12, 0.30, 0.80), skin(0.86, 0.63, 0.52);
+  const Eigen::Vector3d &blue = kSleeveBlue, &skin = kSkin;
   std::vector<std::vector<body::SegmentFrame>> frames = {body::forwardKinematics(body(), randomPose(rng))};
   auto fitsPainted = [&](bool two_coloured) {
     std::vector<std::vector<ColourBlob>> fits(1);
