@@ -80,7 +80,7 @@ Presence BlobObserver::load(const Voxels& voxels) {
   fit_options_.colour_floor = kColourFloor;
   full_ = detailedVoxels(voxels, 1);
   if (options_.fit_block > 1) summary_ = detailedVoxels(voxels, options_.fit_block);  // else kFrame reads full_
-  if (options_.search_stride > 1) search_ = everyKthVoxel(voxels, options_.search_stride);  // else kSearch reads full_
+  search_built_ = false;  // kSearch reads full_ with search_stride 1, else search_, built when first asked for
   loaded_ = true;
   return Presence::kBody;
 }
@@ -91,7 +91,7 @@ BlobObserver::Detailed BlobObserver::detailedVoxels(const Voxels& voxels, int bl
   return detailed;
 }
 
-BlobObserver::Detailed BlobObserver::everyKthVoxel(const Voxels& voxels, int k) const {
+BlobObserver::Detailed BlobObserver::everyKthVoxel(const VoxelSummary& voxels, int k) const {
   Detailed detailed;
   VoxelSummary& picked = detailed.voxels;
   picked.block_size = options_.voxel;
@@ -106,7 +106,11 @@ BlobObserver::Detailed BlobObserver::everyKthVoxel(const Voxels& voxels, int k) 
 }
 
 const BlobObserver::Detailed& BlobObserver::detailed(Detail detail) const {
-  if (detail == Detail::kSearch) return options_.search_stride > 1 ? search_ : full_;
+  if (detail == Detail::kSearch) {
+    if (options_.search_stride == 1) return full_;
+    if (!search_built_) search_ = everyKthVoxel(full_.voxels, options_.search_stride), search_built_ = true;
+    return search_;
+  }
   return detail == Detail::kFull || options_.fit_block == 1 ? full_ : summary_;
 }
 

@@ -150,7 +150,7 @@ class BlobObserver {
   };
   static double singleGaussianLogLikelihood(const VoxelSummary& voxels);
   Detailed detailedVoxels(const Voxels& voxels, int block) const;  // the summary of `block`³ blocks
-  Detailed everyKthVoxel(const Voxels& voxels, int k) const;       // weight k each
+  Detailed everyKthVoxel(const VoxelSummary& voxels, int k) const;  // weight k each
   const Detailed& detailed(Detail detail) const;
   void writeVoxels(Detail detail, std::uint32_t hypotheses);  // into the fitter, sized for them
 
@@ -160,7 +160,12 @@ class BlobObserver {
   ObserverOptions options_;
   blob_em::FitOptions fit_options_;
   bool loaded_ = false;            // a frame holding a body is loaded
-  Detailed full_, summary_, search_;  // its voxels; their summary (fit_block > 1); the search's (search_stride > 1)
+  Detailed full_, summary_;  // its voxels; their summary (fit_block > 1)
+  // The search's (search_stride > 1), taken from full_ (the voxels in their order) on the frame's
+  // first search: most frames never search, and a copy of every other voxel and its
+  // one-Gaussian fit on every frame would be wasted.
+  mutable Detailed search_;
+  mutable bool search_built_ = false;
   const Detailed* written_ = nullptr;  // which of them is in the fitter's buffer
 };
 
