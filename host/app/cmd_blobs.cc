@@ -162,9 +162,10 @@ class BlobsRun {
     const auto [first, end] = frameRange(cli_.frames, sequence_.frameCount());
     const fs::path out(cli_.output);
     fs::create_directories(out);
-    const int changes = cli_.appearance.empty() && cli_.learn_frames > 0 ? learn(first, std::min(end, first + cli_.learn_frames)) : 0;
+    const int learn_end = std::min(end, first + cli_.learn_frames);
+    const int changes = cli_.appearance.empty() && cli_.learn_frames > 0 ? learn(first, learn_end) : 0;
     observer_.appearance().save(out / "appearance.txt", subject_);
-    if (cli_.layout) writeLayout(out / "layout.txt", first, std::min(end, first + cli_.learn_frames));
+    if (cli_.layout) writeLayout(out / "layout.txt", first, learn_end);
     std::ofstream jsonl(out / "blobs.jsonl", std::ios::trunc);
     if (!jsonl) throw Error(fmt::format("{}: cannot write", (out / "blobs.jsonl").string()));
     const int overlay_frame = cli_.overlay_frame >= 0 ? cli_.overlay_frame : first;

@@ -105,7 +105,7 @@ BlobObserver::Detailed BlobObserver::everyKthVoxel(const VoxelSummary& voxels, i
   return detailed;
 }
 
-const BlobObserver::Detailed& BlobObserver::detailed(Detail detail) const {
+const BlobObserver::Detailed& BlobObserver::detailed(Detail detail) {
   if (detail == Detail::kSearch) {
     if (options_.search_stride == 1) return full_;
     if (!search_built_) search_ = everyKthVoxel(full_.voxels, options_.search_stride), search_built_ = true;

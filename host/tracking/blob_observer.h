@@ -151,7 +151,7 @@ class BlobObserver {
   static double singleGaussianLogLikelihood(const VoxelSummary& voxels);
   Detailed detailedVoxels(const Voxels& voxels, int block) const;  // the summary of `block`³ blocks
   Detailed everyKthVoxel(const VoxelSummary& voxels, int k) const;  // weight k each
-  const Detailed& detailed(Detail detail) const;
+  const Detailed& detailed(Detail detail);  // builds search_ on the frame's first search
   void writeVoxels(Detail detail, std::uint32_t hypotheses);  // into the fitter, sized for them
 
   const body::BodyModel& subject_;
@@ -164,8 +164,8 @@ class BlobObserver {
   // The search's (search_stride > 1), taken from full_ (the voxels in their order) on the frame's
   // first search: most frames never search, and a copy of every other voxel and its
   // one-Gaussian fit on every frame would be wasted.
-  mutable Detailed search_;
-  mutable bool search_built_ = false;
+  Detailed search_;
+  bool search_built_ = false;
   const Detailed* written_ = nullptr;  // which of them is in the fitter's buffer
 };
 

@@ -19,7 +19,7 @@
 // outside their bounds. The hand-set layout centred every blob on its bone, and could not tell a
 // lean, forward or sideways, from where a torso's volume lies around the spine. (The measured
 // layout puts the abdomen 1.6 cm in front of it; freeing the lean with it, test phrase 0:150,
-// seeds 1–3, gave 81.2 / 84.9 / 82.6 mm average max-joint but 37.4–37.8 mean joint, against
+// seeds 1–3, 8 refined search starts on every voxel, gave 81.2 / 84.9 / 82.6 mm average max-joint but 37.4–37.8 mean joint, against
 // 91.2 / 98.1 / 81.9 and 33.5–36.0 held, so the hold stays.) Measured on the studio's test phrase: the appearance learned at the true
 // poses puts the abdomen's blob 4.6 cm and the pelvis's 2 cm in front of the spine; with the lean
 // free, the layout's optimum there tilted the pelvis ~22° forward with the spine bent back to its
