@@ -48,14 +48,22 @@ struct ObserverOptions {
   // search_keep 0: a search fits every start to the end.) Measured with 1
   // (VLMM, 150 frames): in a frame's fit the start chosen after one iteration was the one chosen
   // after five on all 968 frames of seed 1 on the studio's test phrase and CMU 60_12, 94_13,
-  // 135_04 (always the last estimate). In searches pruning hurts: with every start fitted (after
-  // the Vulkan fit of large batches was fixed, see blob_em_layout.h), keeping the best 64 of 360
-  // gave 135_04 280, 399, 387 mm (seeds 1–3) against 165, 244, 203 with none dropped; 60_12
-  // 198, 200 against 201, 191; 94_13 619 against 618 (seed 1). The price: 135_04 ran at 4.5–6.8
-  // fps against 6.5–7.3.
+  // 135_04 (always the last estimate).
+  // A search keeps the best 96 of its 360 starts after two iterations: the search's blob EM
+  // 845–950 → ~510 ms on CMU 135_04. Since the measured layout and the 24 refined starts the
+  // best 24 are re-ranked by articulated EM, and the choice hardly changes (VLMM, 150 frames,
+  // every start fitted → 96 after 2): the test phrase, seeds 1–6, 83.5, 82.5, 79.3, 84.6, 79.1,
+  // 84.2 → 83.1, 82.5, 79.3, 84.6, 79.1, 84.2 mm (seeds 2–6 identical) at 23.9–33.1 → 26.7–34.6
+  // fps; CMU seeds 1–3, 60_12 identical (195, 141, 200 mm; 28.8–29.3 → 30.5–31.0 fps), 94_13
+  // 261, 290, 261 → 271, 289, 266 (18.8–22.3 → 18.2–24.2 fps), 135_04 seeds 1–6 428, 455, 337,
+  // 403, 440, 458 → 426, 455, 428, 429, 285, 441 (20.6 → 22.0 fps on average). The best 64
+  // after one iteration was faster (~340 ms) but not level: test phrase 80.7, 81.3, 125.7, 97.3,
+  // 78.6, 80.9. (With the hand-set layout and 8 refined starts, keeping 64 after one iteration
+  // gave 135_04 280, 399, 387 mm, seeds 1–3, against 165, 244, 203 with none dropped.)
+  // search_keep 0: a search fits every start to the end.
   int prune_after = 1;
-  int search_keep = 0;
-  int search_prune_after = 1;  // a search's fits: every start this many iterations, then search_keep
+  int search_keep = 96;
+  int search_prune_after = 2;  // a search's fits: every start this many iterations, then search_keep
   // A search's fits (Detail::kSearch) run on every k-th voxel, each standing for k (weight k);
   // its best start is then fitted again on every voxel. 1: every voxel. 2 since the measured
   // layout (assets/body/default.body), with 24 refined starts (TrackerOptions::refine_starts),

@@ -55,6 +55,7 @@ TEST(BlobObserver, APrunedFitEndsWhereTheWholeFitOfTheChosenStartEnds) {
 
   ObserverOptions whole_options, pruned_options;
   whole_options.prune_after = 0;
+  whole_options.search_keep = 0;
   pruned_options.prune_after = 1;
   pruned_options.search_keep = 2;
   blob_em::BlobFitterCpu whole_fitter, pruned_fitter;
