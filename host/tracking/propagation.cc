@@ -6,6 +6,8 @@
 
 #include <Eigen/Cholesky>
 
+#include <fmt/format.h>
+
 #include "core/error.h"
 #include "core/sampling.h"
 
@@ -14,6 +16,7 @@ Propagator::Propagator(const motion::MotionModel& model, const body::BodyModel& 
     : model_(model), options_(options), joints_(static_cast<int>(body.dofs().size())) {
   if (model.dimension() != 2 * joints_) throw Error("the motion model was learned for another body model");
   if (model.clusters.empty()) throw Error("the motion model has no clusters");
+  if (model.dimension() > kMaxFeature) throw Error(fmt::format("the motion model's features have {} entries; at most {}", model.dimension(), kMaxFeature));
   lower_ = body.lowerBounds().tail(joints_);
   upper_ = body.upperBounds().tail(joints_);
   for (const motion::Cluster& c : model.clusters) {
@@ -31,9 +34,19 @@ Propagator::Propagator(const motion::MotionModel& model, const body::BodyModel& 
   }
 }
 
-double Propagator::logDensity(int cluster, const Eigen::VectorXd& feature) const {
-  const Eigen::VectorXd z = whitening_[cluster].triangularView<Eigen::Lower>() * (feature - model_.clusters[cluster].mean);
-  return log_norm_[cluster] - 0.5 * z.squaredNorm();
+double Propagator::boundedLogWeight(int cluster, const Eigen::VectorXd& feature, double log_prior, double floor) const {
+  const Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxFeature, 1> diff = feature - model_.clusters[cluster].mean;
+  const RowMajorMatrix& whitening = whitening_[cluster];
+  const double exponent = options_.density_exponent;
+  const double top = exponent * log_norm_[cluster] + log_prior;
+  const int size = static_cast<int>(diff.size());
+  double half_distance = 0;  // ½|z|² of the rows so far: z's rows i use diff's first i + 1 entries
+  for (int row = 0; row < size; row += kWeightRowBlock) {
+    const int rows = std::min(kWeightRowBlock, size - row);
+    half_distance += 0.5 * (whitening.block(row, 0, rows, row + rows) * diff.head(row + rows)).squaredNorm();
+    if (top - exponent * half_distance < floor) return -INFINITY;
+  }
+  return top - exponent * half_distance;
 }
 
 double Propagator::transitionPrior(int state, int cluster, int next) const {
@@ -55,13 +68,22 @@ void Propagator::propagate(Particle& particle, Rng& rng) const {
   double largest = 0;  // of the ways out
   for (int k = 0; k < k_count; ++k)
     if (k != particle.cluster) largest = std::max(largest, transitionPrior(particle.state, particle.cluster, k));
+  const auto logPrior = [&](int k) { return std::log(std::max(transitionPrior(particle.state, particle.cluster, k), 1e-300)); };
+  // The current cluster is weighed first: its weight is the floor the others are bounded by.
+  const double own = boundedLogWeight(particle.cluster, particle.feature, logPrior(particle.cluster), -INFINITY);
+  double best = own;
   int n = 0;
   for (int k = 0; k < k_count; ++k) {
     const double prior = transitionPrior(particle.state, particle.cluster, k);
     if (k != particle.cluster && (prior < options_.min_transition * largest || n >= 63)) continue;
     candidates[n] = k;
-    log_weights_storage[n++] =
-        options_.density_exponent * logDensity(k, particle.feature) + std::log(std::max(prior, 1e-300));
+    if (k == particle.cluster) {
+      log_weights_storage[n++] = own;
+      continue;
+    }
+    const double w = boundedLogWeight(k, particle.feature, logPrior(k), best - kNegligibleLogWeight);
+    best = std::max(best, w);
+    log_weights_storage[n++] = w;
   }
   const int next = candidates[drawFromLogWeights(std::span<const double>(log_weights_storage.data(), n), rng)];
   if (next == particle.cluster) {

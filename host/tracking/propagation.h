@@ -74,8 +74,6 @@ class Propagator {
   std::vector<int> predictedClusters(int state, int cluster, int count) const;
   // P(k'|q) for a particle in cluster k: stay or leave as motion_model.h describes.
   double transitionPrior(int state, int cluster, int next) const;
-  // ln N(X; μ_k, Σ_k).
-  double logDensity(int cluster, const Eigen::VectorXd& feature) const;
 
   const motion::MotionModel& model() const { return model_; }
   const PropagationOptions& options() const { return options_; }
@@ -83,6 +81,18 @@ class Propagator {
 
  private:
   void clampAngles(Eigen::VectorXd& feature) const;
+  // Eq. 2's log weight of `cluster`, exponent · ln N(X; μ_k, Σ_k) + ln P(k|q), or −∞ once it is
+  // known to lie below `floor`: ½|z|² only grows as z = L⁻¹(X − μ)'s rows are added, so the
+  // rows go in blocks and the bound is checked after each. A weight kNegligibleLogWeight below
+  // the best one is < 2⁻⁵⁷ of the draw's total (≥ 1), so the sum cannot see it and the draw is
+  // the one the full weights give (but for rounding in the last bits). Measured: the tracker's
+  // propagate stage on CMU 60_12 (seed 1, 150 frames) 5.65–5.69 → 4.53–4.54 ms a frame, with
+  // joints3d.csv identical (blocks of 4 rows: 5.84–5.93; 16: 4.66); BM_Propagate 10.4–10.6 →
+  // 9.97 ms (its random covariances keep more clusters near the best).
+  double boundedLogWeight(int cluster, const Eigen::VectorXd& feature, double log_prior, double floor) const;
+  static constexpr double kNegligibleLogWeight = 40;
+  static constexpr int kWeightRowBlock = 8;
+  static constexpr int kMaxFeature = 128;
 
   const motion::MotionModel& model_;
   PropagationOptions options_;
@@ -92,8 +102,10 @@ class Propagator {
   // densities as a product rather than a triangular solve, whose rows wait on each other
   // (BM_Propagate, 1000 particles weighing ~30 clusters each, as the tracker's do; alternated
   // runs, medians: 17.0–18.4 → 12.8–17.0 ms. Weighing all 45 in one stacked matrix product
-  // per batch was no faster: 15.3–15.8 against 14.5–16.2).
-  std::vector<Eigen::MatrixXd> whitening_;
+  // per batch was no faster: 15.3–15.8 against 14.5–16.2). Row-major, for boundedLogWeight's
+  // blocks of rows.
+  using RowMajorMatrix = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  std::vector<RowMajorMatrix> whitening_;
   // Per cluster, ẋ | x ~ N(μ_ẋ + A (x − μ_x), L Lᵀ): A and L.
   std::vector<Eigen::MatrixXd> velocity_gain_, velocity_factor_;
   std::vector<double> log_norm_;

@@ -151,23 +151,28 @@ TEST(Propagation, TransitionsWeighFullCovariances) {
   PropagationOptions options;
   options.min_transition = 0;
   const Propagator propagator(model, body, options);
-  Particle from;
-  from.feature = centre;
-  from.feature.head<2>() += Eigen::Vector2d(0.3, -0.2);
-  from.cluster = 0;
-  from.state = model.vlmm.next(model.vlmm.startState(), 0);
-  std::vector<double> expected(3);
-  for (int k = 0; k < 3; ++k) {
-    const Eigen::MatrixXd& cov = model.clusters[k].cov;
-    const Eigen::VectorXd d = from.feature - centre;
-    const double prior = k == 0 ? 0.2 : 0.8 * model.vlmm.probability(from.state, k) / (1 - model.vlmm.probability(from.state, 0));
-    expected[k] = std::exp(-0.5 * d.dot(cov.inverse() * d)) / std::sqrt(cov.determinant()) * prior;
+  // From the first cluster and from the last: the others are weighed before and after the
+  // particle's own (whose weight bounds theirs, propagation.h).
+  for (const int own : {0, 2}) {
+    SCOPED_TRACE(::testing::Message() << "from cluster " << own);
+    Particle from;
+    from.feature = centre;
+    from.feature.head<2>() += Eigen::Vector2d(0.3, -0.2);
+    from.cluster = own;
+    from.state = model.vlmm.next(model.vlmm.startState(), own);
+    std::vector<double> expected(3);
+    for (int k = 0; k < 3; ++k) {
+      const Eigen::MatrixXd& cov = model.clusters[k].cov;
+      const Eigen::VectorXd d = from.feature - centre;
+      const double prior = k == own ? 0.2 : 0.8 * model.vlmm.probability(from.state, k) / (1 - model.vlmm.probability(from.state, own));
+      expected[k] = std::exp(-0.5 * d.dot(cov.inverse() * d)) / std::sqrt(cov.determinant()) * prior;
+    }
+    const double total = std::accumulate(expected.begin(), expected.end(), 0.0);
+    for (const double e : expected) ASSERT_GT(e / total, 0.05) << "every cluster drawn often enough to test";
+    PIROUETTE_FRESH_SEED(seed);
+    EXPECT_LT(transitionChiSquare(propagator, from, expected, seed), 18.4)
+        << "χ² with 2 degrees of freedom; 18.4 is its 99.99 % quantile";
   }
-  const double total = std::accumulate(expected.begin(), expected.end(), 0.0);
-  for (const double e : expected) ASSERT_GT(e / total, 0.1) << "every cluster drawn often enough to test";
-  PIROUETTE_FRESH_SEED(seed);
-  EXPECT_LT(transitionChiSquare(propagator, from, expected, seed), 18.4)
-      << "χ² with 2 degrees of freedom; 18.4 is its 99.99 % quantile";
 }
 
 // A cluster change keeps the particle's angles and draws its velocities from the new cluster
