@@ -8,6 +8,7 @@ add_executable(pirouette_tests
   body/point_fit_test.cc
   body/retarget_test.cc
   core/gaussian_test.cc
+  core/parallel_test.cc
   io/studio_test.cc
   io/sequence_test.cc
   io/track_output_test.cc

@@ -11,11 +11,14 @@
 #include "body/point_fit.h"
 #include "core/error.h"
 #include "core/gaussian.h"
+#include "core/parallel.h"
 
 namespace pirouette::tracking {
 
 namespace {
 constexpr double kLogNegligible = -30.0;
+// Voxels per block of the E-step (PoseRefiner::expect): the blocks are shared among the threads.
+constexpr std::size_t kExpectBlock = 512;
 }  // namespace
 
 struct PoseRefiner::Placed {
@@ -75,32 +78,53 @@ PoseRefiner::Placed PoseRefiner::place(const Eigen::VectorXd& pose) const {
 
 double PoseRefiner::expect(const Placed& placed, std::vector<Eigen::Vector3d>* means, std::vector<double>* counts) const {
   const std::size_t blobs = placed.blobs.size();
-  if (means) means->assign(blobs, Eigen::Vector3d::Zero()), counts->assign(blobs, 0.0);
-  std::vector<double> p(blobs);
+  // Fixed blocks of voxels, each with its own sums, added up in order: the result does not
+  // depend on how many threads share the blocks.
+  struct Sums {
+    double log_likelihood = 0;
+    std::vector<Eigen::Vector3d> means;
+    std::vector<double> counts;
+  };
+  const std::size_t block_count = (positions_.size() + kExpectBlock - 1) / kExpectBlock;
+  std::vector<Sums> sums(block_count);
+  parallelFor(block_count, [&](std::size_t first, std::size_t last) {
+    std::vector<double> p(blobs);
+    for (std::size_t block = first; block < last; ++block) {
+      Sums& s = sums[block];
+      if (means) s.means.assign(blobs, Eigen::Vector3d::Zero()), s.counts.assign(blobs, 0.0);
+      const std::size_t end = std::min(positions_.size(), (block + 1) * kExpectBlock);
+      for (std::size_t i = block * kExpectBlock; i < end; ++i) {
+        double top = log_outlier_;
+        const double* colour_terms = colour_terms_.data() + i * blobs;
+        for (std::size_t j = 0; j < blobs; ++j) {
+          const double dx = (placed.space[j].whitening * (positions_[i] - placed.space[j].mean)).squaredNorm();
+          p[j] = placed.log_weight[j] + colour_terms[j] - 0.5 * dx;
+          top = std::max(top, p[j]);
+        }
+        double sum = std::exp(log_outlier_ - top);
+        // log → scaled density. A term 30 nats under the largest is < 1e-13 of the sum (which is
+        // ≥ 1), so it is dropped without its exponential: most blobs are far from a voxel. (A NaN
+        // still goes through the exponential and shows in L.)
+        for (std::size_t j = 0; j < blobs; ++j) {
+          const double below_top = p[j] - top;
+          sum += p[j] = below_top < kLogNegligible ? 0.0 : std::exp(below_top);
+        }
+        s.log_likelihood += top + std::log(sum);
+        if (!means) continue;
+        for (std::size_t j = 0; j < blobs; ++j) {
+          const double r = p[j] / sum;
+          s.means[j] += r * positions_[i];
+          s.counts[j] += r;
+        }
+      }
+    }
+  }, 1);
   double total = 0;
-  for (std::size_t i = 0; i < positions_.size(); ++i) {
-    double top = log_outlier_;
-    const double* colour_terms = colour_terms_.data() + i * blobs;
-    for (std::size_t j = 0; j < blobs; ++j) {
-      const double dx = (placed.space[j].whitening * (positions_[i] - placed.space[j].mean)).squaredNorm();
-      p[j] = placed.log_weight[j] + colour_terms[j] - 0.5 * dx;
-      top = std::max(top, p[j]);
-    }
-    double sum = std::exp(log_outlier_ - top);
-    // log → scaled density. A term 30 nats under the largest is < 1e-13 of the sum (which is ≥ 1),
-    // so it is dropped without its exponential: most blobs are far from a voxel. (A NaN still
-    // goes through the exponential and shows in L.)
-    for (std::size_t j = 0; j < blobs; ++j) {
-      const double below_top = p[j] - top;
-      sum += p[j] = below_top < kLogNegligible ? 0.0 : std::exp(below_top);
-    }
-    total += top + std::log(sum);
+  if (means) means->assign(blobs, Eigen::Vector3d::Zero()), counts->assign(blobs, 0.0);
+  for (const Sums& s : sums) {
+    total += s.log_likelihood;
     if (!means) continue;
-    for (std::size_t j = 0; j < blobs; ++j) {
-      const double r = p[j] / sum;
-      (*means)[j] += r * positions_[i];
-      (*counts)[j] += r;
-    }
+    for (std::size_t j = 0; j < blobs; ++j) (*means)[j] += s.means[j], (*counts)[j] += s.counts[j];
   }
   if (means) {
     for (std::size_t j = 0; j < blobs; ++j)
