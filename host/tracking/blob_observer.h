@@ -80,13 +80,14 @@ struct ObserverOptions {
   // D_KL(F_h‖G_h) of the chosen start above which every start was wrong: EM had to pull the
   // blobs too far. Measured on the studio's test phrase: 0.47–0.78 from the previous frame's true
   // pose, 3.8–5.1 from that pose turned around in place (a wrong start the gain cannot see).
-  // 3, not 2: on the CMU takes (VLMM, 150 frames, seeds 1–3) every frame flagged at 2 had 2.0–3.0
-  // but one (3.04), and each cost a ~0.7 s search; at 3, 60_12 tracked identically, 94_13 284,
-  // 293, 269 mm against 271, 284, 265 at 26.5–31.1 fps against 19.7–27.5, 135_04 311, 455, 423
-  // against 426, 455, 428 at 27.3–28.2 against 21.7–24.5; the test phrase (seeds 1–6) lost no
-  // frame (seed 1 had lost two: 83.1 mm either way; the others identical), and the jump cut of
-  // tests/cli/track_test.cc is still flagged.
-  double max_divergence = 3.0;
+  // 2 and not higher, though on the CMU takes (VLMM, 150 frames, seeds 1–3) every frame flagged
+  // at 2 had 2.0–3.0 but one (3.04), each a ~0.7 s search: at 3, 94_13 ran at 26.5–31.1 fps
+  // instead of 19.7–27.5 (284, 293, 269 mm against 271, 284, 265) and 135_04 at 27.3–28.2
+  // instead of 21.7–24.5 (311, 455, 423 against 426, 455, 428), but the whole test phrase
+  // (671 frames, seeds 1–6) gave 106.1, 103.3, 199.2, 103.4, 99.6, 107.8 mm against 95.2, 93.6,
+  // 123.6, 95.5, 105.2, 97.2 at 2 (2.5: 106.1, 93.6, 123.6, 127.6, 99.6, 107.8): those searches
+  // catch real failures there.
+  double max_divergence = 2.0;
   int min_voxels = 100;          // fewer: nothing to track (lost)
   // More hull than this is no body (a person is ~0.07 m³, ~0.15 with the ghosts of 4 cameras):
   // the lights went out or the background changed, and the frame is lost.
