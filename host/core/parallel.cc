@@ -8,12 +8,30 @@
 #include <thread>
 #include <vector>
 
+#include <pthread.h>
+#if defined(__x86_64__) || defined(__i386__)
+#include <immintrin.h>
+#endif
+
 namespace pirouette {
 namespace {
 
 // Set while a thread runs a chunk: a parallelFor inside one runs inline (the pool is busy with
 // the outer one, and waiting on it would deadlock).
 thread_local bool inside_chunk = false;
+
+// Set in a forked child, whose copy of the pool has no threads (and may hold a locked mutex):
+// the child runs its chunks inline.
+std::atomic<bool> forked{false};
+
+// A spinning thread's hint to the core (and its hyper-thread sibling) that it is waiting.
+inline void cpuRelax() {
+#if defined(__x86_64__) || defined(__i386__)
+  _mm_pause();
+#else
+  std::this_thread::yield();
+#endif
+}
 
 // cpuThreadCount() − 1 threads that live as long as the process and wait for jobs, so a
 // parallelFor costs a wake-up rather than a thread start (~45 µs each on these VMs, which made
@@ -22,9 +40,14 @@ thread_local bool inside_chunk = false;
 // never changes what it computes).
 class WorkerPool {
  public:
+  // Never destroyed: a parallelFor from a static destructor or an atexit handler still finds
+  // it, and the workers, asleep at exit, end with the process.
   static WorkerPool& instance() {
-    static WorkerPool pool(cpuThreadCount() - 1);
-    return pool;
+    static WorkerPool* pool = [] {
+      pthread_atfork(nullptr, nullptr, [] { forked.store(true); });
+      return new WorkerPool(cpuThreadCount() - 1);
+    }();
+    return *pool;
   }
 
   // Runs chunk(0) … chunk(chunks − 1); false (nothing run) while another caller has the pool.
@@ -43,21 +66,11 @@ class WorkerPool {
     work();
     // The last chunks may still run on the workers; the job ends once none is inside it, so the
     // next job's fields are never written while a worker reads them.
-    for (int spin = 0; spin < kSpins && finished_.load() < chunks; ++spin) {
-    }
+    for (int spin = 0; spin < kSpins && finished_.load() < chunks; ++spin) cpuRelax();
     std::unique_lock lock(mutex_);
     done_.wait(lock, [&] { return finished_.load() >= chunks && active_ == 0; });
     job_ = nullptr;
     return true;
-  }
-
-  ~WorkerPool() {
-    {
-      std::lock_guard lock(mutex_);
-      stop_ = true;
-    }
-    wake_.notify_all();
-    for (std::thread& worker : workers_) worker.join();
   }
 
  private:
@@ -66,14 +79,23 @@ class WorkerPool {
   static constexpr int kSpins = 4000;
 
   explicit WorkerPool(unsigned threads) {
-    for (unsigned t = 0; t < threads; ++t) workers_.emplace_back([this] { serve(); });
+    try {
+      for (unsigned t = 0; t < threads; ++t) workers_.emplace_back([this] { serve(); });
+    } catch (...) {
+      {
+        std::lock_guard lock(mutex_);
+        stop_ = true;
+      }
+      wake_.notify_all();
+      for (std::thread& worker : workers_) worker.join();
+      throw;
+    }
   }
 
   void serve() {
     std::uint64_t seen = 0;
     for (;;) {
-      for (int spin = 0; spin < kSpins && generation_.load() == seen; ++spin) {
-      }
+      for (int spin = 0; spin < kSpins && generation_.load() == seen; ++spin) cpuRelax();
       {
         std::unique_lock lock(mutex_);
         wake_.wait(lock, [&] { return stop_ || generation_.load() != seen; });
@@ -134,9 +156,9 @@ void parallelFor(std::size_t count, const std::function<void(std::size_t, std::s
       if (!failure) failure = std::current_exception();
     }
   };
-  // Inside a chunk, or while another thread's job has the pool: the chunks one after another,
-  // here (the same chunks, so the same results).
-  if (inside_chunk || !WorkerPool::instance().tryRun(chunks, run)) {
+  // Inside a chunk, in a forked child, or while another thread's job has the pool: the chunks
+  // one after another, here (the same chunks, so the same results).
+  if (inside_chunk || forked.load() || !WorkerPool::instance().tryRun(chunks, run)) {
     const bool was_inside = inside_chunk;
     inside_chunk = true;
     for (std::size_t chunk = 0; chunk < chunks; ++chunk) run(chunk);

@@ -16,6 +16,7 @@ Propagator::Propagator(const motion::MotionModel& model, const body::BodyModel& 
     : model_(model), options_(options), joints_(static_cast<int>(body.dofs().size())) {
   if (model.dimension() != 2 * joints_) throw Error("the motion model was learned for another body model");
   if (model.clusters.empty()) throw Error("the motion model has no clusters");
+  checkOptions(options_);
   if (model.dimension() > kMaxFeature) throw Error(fmt::format("the motion model's features have {} entries; at most {}", model.dimension(), kMaxFeature));
   lower_ = body.lowerBounds().tail(joints_);
   upper_ = body.upperBounds().tail(joints_);
@@ -32,6 +33,11 @@ Propagator::Propagator(const motion::MotionModel& model, const body::BodyModel& 
     velocity_gain_.push_back(gain);
     velocity_factor_.push_back(Eigen::LLT<Eigen::MatrixXd>(0.5 * (conditional + conditional.transpose())).matrixL());
   }
+}
+
+void Propagator::checkOptions(const PropagationOptions& options) {
+  // boundedLogWeight's bound needs the density's exponent ≥ 0 (NaN fails too).
+  if (!(options.density_exponent >= 0)) throw Error(fmt::format("the density exponent must be ≥ 0, not {}", options.density_exponent));
 }
 
 double Propagator::boundedLogWeight(int cluster, const Eigen::VectorXd& feature, double log_prior, double floor) const {
@@ -68,9 +74,10 @@ void Propagator::propagate(Particle& particle, Rng& rng) const {
   double largest = 0;  // of the ways out
   for (int k = 0; k < k_count; ++k)
     if (k != particle.cluster) largest = std::max(largest, transitionPrior(particle.state, particle.cluster, k));
-  const auto logPrior = [&](int k) { return std::log(std::max(transitionPrior(particle.state, particle.cluster, k), 1e-300)); };
+  const auto logPrior = [](double prior) { return std::log(std::max(prior, 1e-300)); };
   // The current cluster is weighed first: its weight is the floor the others are bounded by.
-  const double own = boundedLogWeight(particle.cluster, particle.feature, logPrior(particle.cluster), -INFINITY);
+  const double own = boundedLogWeight(particle.cluster, particle.feature,
+                                      logPrior(transitionPrior(particle.state, particle.cluster, particle.cluster)), -INFINITY);
   double best = own;
   int n = 0;
   for (int k = 0; k < k_count; ++k) {
@@ -81,7 +88,7 @@ void Propagator::propagate(Particle& particle, Rng& rng) const {
       log_weights_storage[n++] = own;
       continue;
     }
-    const double w = boundedLogWeight(k, particle.feature, logPrior(k), best - kNegligibleLogWeight);
+    const double w = boundedLogWeight(k, particle.feature, logPrior(prior), best - kNegligibleLogWeight);
     best = std::max(best, w);
     log_weights_storage[n++] = w;
   }

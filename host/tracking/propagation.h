@@ -77,15 +77,19 @@ class Propagator {
 
   const motion::MotionModel& model() const { return model_; }
   const PropagationOptions& options() const { return options_; }
-  void setOptions(const PropagationOptions& options) { options_ = options; }
+  void setOptions(const PropagationOptions& options) {
+    checkOptions(options);
+    options_ = options;
+  }
 
  private:
   void clampAngles(Eigen::VectorXd& feature) const;
+  static void checkOptions(const PropagationOptions& options);  // throws Error for options it cannot use
   // Eq. 2's log weight of `cluster`, exponent · ln N(X; μ_k, Σ_k) + ln P(k|q), or −∞ once it is
   // known to lie below `floor`: ½|z|² only grows as z = L⁻¹(X − μ)'s rows are added, so the
   // rows go in blocks and the bound is checked after each. A weight kNegligibleLogWeight below
-  // the best one is < 2⁻⁵⁷ of the draw's total (≥ 1), so the sum cannot see it and the draw is
-  // the one the full weights give (but for rounding in the last bits). Measured: the tracker's
+  // the best one is < 2⁻⁵⁷ of the draw's total (≥ 1), so the draw is the one the full weights
+  // give but for rounding in the last bits. Measured: the tracker's
   // propagate stage on CMU 60_12 (seed 1, 150 frames) 5.65–5.69 → 4.53–4.54 ms a frame, with
   // joints3d.csv identical (blocks of 4 rows: 5.84–5.93; 16: 4.66); BM_Propagate 10.4–10.6 →
   // 9.97 ms (its random covariances keep more clusters near the best).

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
+#include <set>
 #include <mutex>
 #include <stdexcept>
 #include <thread>
@@ -36,6 +38,20 @@ TEST(ParallelFor, VisitsEveryIndexOnceInChunksSetByTheCountAlone) {
     EXPECT_EQ(first, again) << count;
     EXPECT_LE(first.size(), cpuThreadCount());
   }
+}
+
+// With more than one CPU the chunks run on more than one thread (a slow chunk keeps the caller
+// busy while another thread takes the other).
+TEST(ParallelFor, SharesTheChunksAmongThreads) {
+  if (cpuThreadCount() < 2) GTEST_SKIP() << "one CPU: every chunk runs on the caller";
+  std::mutex mutex;
+  std::set<std::thread::id> threads;
+  parallelFor(cpuThreadCount(), [&](std::size_t, std::size_t) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    std::lock_guard lock(mutex);
+    threads.insert(std::this_thread::get_id());
+  }, 1);
+  EXPECT_GT(threads.size(), 1u);
 }
 
 // A parallelFor inside a chunk runs there, on the same chunks: no deadlock, the same visits.

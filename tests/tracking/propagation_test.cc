@@ -175,6 +175,47 @@ TEST(Propagation, TransitionsWeighFullCovariances) {
   }
 }
 
+// Eq. 2 with one dense covariance over all 38 entries, the clusters' offsets in the last rows of
+// the whitening (so every block of boundedLogWeight's rows counts), one cluster 5 nats under the
+// best (~0.5 % of the draws: a bound that skipped it would show) and one 72 nats under (which
+// must never be drawn). Expected odds from the covariance's inverse.
+TEST(Propagation, TransitionsWeighDenseCovariancesAndSkipOnlyTheNegligible) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const Eigen::VectorXd x = midRange(body);
+  const int d = static_cast<int>(x.size());
+  Eigen::MatrixXd a(d, d);
+  for (int i = 0; i < a.size(); ++i) a.data()[i] = rng.normal(0, 0.05);
+  const Eigen::MatrixXd cov = a * a.transpose() + Eigen::MatrixXd::Identity(d, d) * 1e-3;
+  const Eigen::MatrixXd l = Eigen::LLT<Eigen::MatrixXd>(cov).matrixL();
+  // Whitened offsets u_k: the cluster's mean is x − L·u_k, so |L⁻¹(x − μ_k)|² = |u_k|².
+  const std::vector<std::pair<int, double>> offsets = {{35, 0.5}, {30, 1.0}, {37, 0.8}, {33, 3.2}, {36, 12.0}};
+  std::vector<Eigen::VectorXd> means;
+  for (const auto& [entry, size] : offsets) means.push_back(x - l.col(entry) * size);
+  motion::MotionModel model = handModel(means, 1.0, 0.3, {0, 1, 2, 3, 4, 2, 0, 3, 1, 4, 2, 1, 0, 2, 4, 3});
+  for (motion::Cluster& c : model.clusters) c.cov = cov, c.sqrt_cov = l;
+  PropagationOptions options;
+  options.min_transition = 0;
+  const Propagator propagator(model, body, options);
+  Particle from;
+  from.feature = x;
+  from.cluster = 2;  // weighed after two clusters and before two
+  from.state = model.vlmm.next(model.vlmm.startState(), 2);
+  const Eigen::MatrixXd precision = cov.inverse();
+  std::vector<double> expected(means.size());
+  for (std::size_t k = 0; k < means.size(); ++k) {
+    const Eigen::VectorXd diff = x - means[k];
+    const double prior = k == 2 ? 0.3 : 0.7 * model.vlmm.probability(from.state, static_cast<int>(k)) / (1 - model.vlmm.probability(from.state, 2));
+    expected[k] = std::exp(-0.5 * diff.dot(precision * diff)) * prior;
+  }
+  const double total = std::accumulate(expected.begin(), expected.end(), 0.0);
+  ASSERT_GT(expected[3] / total, 0.002) << "the unlikely cluster is drawn often enough to miss it";
+  ASSERT_LT(expected[4] / total, 1e-25) << "the distant cluster is negligible";
+  EXPECT_LT(transitionChiSquare(propagator, from, expected, seed), 23.5)
+      << "χ² with 4 degrees of freedom (the distant cluster adds ~0 unless drawn); 23.5 is its 99.99 % quantile";
+}
+
 // A cluster change keeps the particle's angles and draws its velocities from the new cluster
 // given them: with ẋ₀ correlated ρ with x₀ in the new cluster, E[ẋ₀] = μ_ẋ₀ + ρ (x₀ − μ_x₀) and
 // Var[ẋ₀] = σ²(1 − ρ²); the paper's rule (redraw_pose_on_switch) redraws the angles too.
