@@ -1,6 +1,7 @@
 #pragma once
-// A minimal parallel-for over an index range for the CPU reference paths. Each worker gets one
-// contiguous chunk, so results never depend on the thread count.
+// A parallel-for over an index range for the CPU paths. The range is cut into chunks by its
+// length alone and the chunks run on a pool of threads kept for the process (parallel.cc), so
+// results never depend on the thread count or on which thread runs which chunk.
 #include <cstddef>
 #include <functional>
 

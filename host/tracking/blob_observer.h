@@ -67,7 +67,7 @@ struct ObserverOptions {
   // A search's fits (Detail::kSearch) run on every k-th voxel, each standing for k (weight k);
   // its best start is then fitted again on every voxel. 1: every voxel. 2 since the measured
   // layout (assets/body/default.body), with 24 refined starts (TrackerOptions::refine_starts),
-  // VLMM, 150 frames: the test phrase 83.5, 82.5, 79.3, 84.6, 79.1, 84.2 mm (seeds 1–6) at
+  // VLMM, 150 frames, every start then fitted all five iterations (search_keep 0): the test phrase 83.5, 82.5, 79.3, 84.6, 79.1, 84.2 mm (seeds 1–6) at
   // 30.8–32.1 fps (23.2 for seed 1, which lost two frames) against 81.6, 79.1, 98.0, 79.9, 81.8,
   // 82.3 at 28.4–29.2 with stride 1 and 16 starts; CMU (seeds 1–3) 60_12 195, 141, 200 against
   // 149, 141, 216, 94_13 261, 290, 261 against 293, 267, 260, 135_04 428, 455, 337 against 428,

@@ -76,48 +76,47 @@ PoseRefiner::Placed PoseRefiner::place(const Eigen::VectorXd& pose) const {
   return placed;
 }
 
+// One block's share of the E-step: its voxels' log densities summed, and with `with_means` their
+// responsibilities' sums r_ij x_i and r_ij per blob.
+void PoseRefiner::expectBlock(const Placed& placed, std::size_t begin, std::size_t end, bool with_means, Sums& sums) const {
+  const std::size_t blobs = placed.blobs.size();
+  if (with_means) sums.means.assign(blobs, Eigen::Vector3d::Zero()), sums.counts.assign(blobs, 0.0);
+  std::vector<double> p(blobs);
+  for (std::size_t i = begin; i < end; ++i) {
+    double top = log_outlier_;
+    const double* colour_terms = colour_terms_.data() + i * blobs;
+    for (std::size_t j = 0; j < blobs; ++j) {
+      const double dx = (placed.space[j].whitening * (positions_[i] - placed.space[j].mean)).squaredNorm();
+      p[j] = placed.log_weight[j] + colour_terms[j] - 0.5 * dx;
+      top = std::max(top, p[j]);
+    }
+    double sum = std::exp(log_outlier_ - top);
+    // log → scaled density. A term 30 nats under the largest is < 1e-13 of the sum (which is ≥ 1),
+    // so it is dropped without its exponential: most blobs are far from a voxel. (A NaN still
+    // goes through the exponential and shows in L.)
+    for (std::size_t j = 0; j < blobs; ++j) {
+      const double below_top = p[j] - top;
+      sum += p[j] = below_top < kLogNegligible ? 0.0 : std::exp(below_top);
+    }
+    sums.log_likelihood += top + std::log(sum);
+    if (!with_means) continue;
+    for (std::size_t j = 0; j < blobs; ++j) {
+      const double r = p[j] / sum;
+      sums.means[j] += r * positions_[i];
+      sums.counts[j] += r;
+    }
+  }
+}
+
 double PoseRefiner::expect(const Placed& placed, std::vector<Eigen::Vector3d>* means, std::vector<double>* counts) const {
   const std::size_t blobs = placed.blobs.size();
   // Fixed blocks of voxels, each with its own sums, added up in order: the result does not
   // depend on how many threads share the blocks.
-  struct Sums {
-    double log_likelihood = 0;
-    std::vector<Eigen::Vector3d> means;
-    std::vector<double> counts;
-  };
   const std::size_t block_count = (positions_.size() + kExpectBlock - 1) / kExpectBlock;
   std::vector<Sums> sums(block_count);
   parallelFor(block_count, [&](std::size_t first, std::size_t last) {
-    std::vector<double> p(blobs);
-    for (std::size_t block = first; block < last; ++block) {
-      Sums& s = sums[block];
-      if (means) s.means.assign(blobs, Eigen::Vector3d::Zero()), s.counts.assign(blobs, 0.0);
-      const std::size_t end = std::min(positions_.size(), (block + 1) * kExpectBlock);
-      for (std::size_t i = block * kExpectBlock; i < end; ++i) {
-        double top = log_outlier_;
-        const double* colour_terms = colour_terms_.data() + i * blobs;
-        for (std::size_t j = 0; j < blobs; ++j) {
-          const double dx = (placed.space[j].whitening * (positions_[i] - placed.space[j].mean)).squaredNorm();
-          p[j] = placed.log_weight[j] + colour_terms[j] - 0.5 * dx;
-          top = std::max(top, p[j]);
-        }
-        double sum = std::exp(log_outlier_ - top);
-        // log → scaled density. A term 30 nats under the largest is < 1e-13 of the sum (which is
-        // ≥ 1), so it is dropped without its exponential: most blobs are far from a voxel. (A NaN
-        // still goes through the exponential and shows in L.)
-        for (std::size_t j = 0; j < blobs; ++j) {
-          const double below_top = p[j] - top;
-          sum += p[j] = below_top < kLogNegligible ? 0.0 : std::exp(below_top);
-        }
-        s.log_likelihood += top + std::log(sum);
-        if (!means) continue;
-        for (std::size_t j = 0; j < blobs; ++j) {
-          const double r = p[j] / sum;
-          s.means[j] += r * positions_[i];
-          s.counts[j] += r;
-        }
-      }
-    }
+    for (std::size_t block = first; block < last; ++block)
+      expectBlock(placed, block * kExpectBlock, std::min(positions_.size(), (block + 1) * kExpectBlock), means != nullptr, sums[block]);
   }, 1);
   double total = 0;
   if (means) means->assign(blobs, Eigen::Vector3d::Zero()), counts->assign(blobs, 0.0);

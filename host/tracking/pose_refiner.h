@@ -61,6 +61,13 @@ class PoseRefiner {
   Placed place(const Eigen::VectorXd& pose) const;
   // L at the placed blobs; with `means`/`counts`, also the E-step's x̄_j and N_j.
   double expect(const Placed& placed, std::vector<Eigen::Vector3d>* means, std::vector<double>* counts) const;
+  // A block of voxels' sums for expect(), which shares the blocks among threads.
+  struct Sums {
+    double log_likelihood = 0;
+    std::vector<Eigen::Vector3d> means;  // Σ_i r_ij x_i
+    std::vector<double> counts;          // Σ_i r_ij
+  };
+  void expectBlock(const Placed& placed, std::size_t begin, std::size_t end, bool with_means, Sums& sums) const;
 
   const body::BodyModel& subject_;
   const vision::AppearanceModel& appearance_;
