@@ -2,11 +2,13 @@
 // same run, on the same synthetic frame (voxels drawn from a known body-sized mixture, hypotheses
 // the truth with growing noise on the means). Inputs are written once into each pass's own
 // buffers; the timed region is run(): recording + submit + fence wait on Vulkan, the fit on the CPU.
-// With --prune-after K it also times the tracker's schedule (tracking::ObserverOptions::prune_after):
-// every start K iterations, then the best one alone for the rest (two runs, the initial blobs
-// written again before each pair, as the tracker writes them every frame).
+// With --prune-after K it also times the tracker's schedule (tracking::ObserverOptions): every start K
+// iterations on every --starts-stride-th voxel, then the best one alone for the rest, on every
+// --coarse-stride-th voxel before --coarse-iterations and on every voxel after (a run per level,
+// the initial blobs and the voxels written again, as the tracker writes them every frame).
 #include <algorithm>
 #include <memory>
+#include <numeric>
 #include <optional>
 #include <thread>
 #include <vector>
@@ -21,6 +23,7 @@
 #include "gpu/context.h"
 #include "pipelines/blob_em/blob_em.h"
 #include "pipelines/blob_em/blob_em_vulkan.h"
+#include "tracking/blob_observer.h"
 
 namespace pirouette::app {
 namespace {
@@ -31,6 +34,9 @@ struct BenchBlobsOptions {
   uint32_t hypotheses = 4;
   uint32_t iterations = 5;
   uint32_t prune_after = 1;  // 0: no pruned schedule
+  uint32_t starts_stride = tracking::ObserverOptions().starts_stride;
+  uint32_t coarse_stride = tracking::ObserverOptions().coarse_stride;
+  uint32_t coarse_iterations = tracking::ObserverOptions().coarse_iterations;
   double seconds = 1.0;  // minimum measuring time per backend
   bool json = false;
 };
@@ -39,20 +45,66 @@ Measurement measure(blob_em::BlobFitter& fitter, const blob_em::FitOptions& opti
   return app::measure([&] { fitter.run(options); }, [&] { return fitter.timings(); }, min_seconds);
 }
 
-// The pruned schedule: `initial` written, every start for `prune_after` iterations, the best
-// (largest L) alone for the rest.
-Measurement measurePruned(blob_em::BlobFitter& fitter, const blob_em::FitOptions& options, uint32_t prune_after,
+// Every k-th of `all` voxels, each standing for itself and the k − 1 after it
+// (tracking::ObserverOptions::coarse_stride), written into the fitter.
+void writeEveryKth(blob_em::BlobFitter& fitter, const std::vector<blob_em::EmVoxel>& all, uint32_t k) {
+  const std::span<blob_em::EmVoxel> slots = fitter.voxels();
+  uint32_t count = 0;
+  for (std::size_t i = 0; i < all.size(); i += k, ++count) {
+    slots[count] = all[i];
+    slots[count].position.w = static_cast<float>(std::min<std::size_t>(k, all.size() - i));
+  }
+  fitter.setVoxelCount(count);
+}
+
+// The tracker's schedule (tracking::BlobObserver::fit for a frame, tracking::ObserverOptions):
+// `initial` written, every start for `prune_after` iterations on every starts_stride-th voxel, the
+// best (largest L) alone for the rest, on every coarse_stride-th voxel before coarse_iterations
+// (never the last) and on every voxel after. The voxels are written anew for each level, as the
+// tracker writes them.
+Measurement measurePruned(blob_em::BlobFitter& fitter, const blob_em::FitOptions& options, const BenchBlobsOptions& bench,
                           const std::vector<blob_em::EmBlob>& initial, double min_seconds) {
+  const std::vector<blob_em::EmVoxel> all(fitter.voxels().begin(), fitter.voxels().begin() + fitter.voxelCount());
+  struct Level {
+    uint32_t end, stride;
+  };
+  std::vector<Level> levels;
+  if (bench.starts_stride > 1) levels.push_back({bench.prune_after, bench.starts_stride});
+  const uint32_t coarse_end = std::min(bench.coarse_iterations, options.iterations - 1);
+  if (bench.coarse_stride > 1 && coarse_end > (levels.empty() ? 0 : levels.back().end)) levels.push_back({coarse_end, bench.coarse_stride});
+  levels.push_back({options.iterations, 1});
+  // Iterations [from, to) of the first `hypotheses`, each on its level's voxels.
+  const auto iterate = [&](uint32_t from, uint32_t to, uint32_t hypotheses) {
+    const blob_em::BlobFitResult* result = nullptr;
+    for (const Level& level : levels) {
+      if (level.end <= from) continue;
+      if (from >= to) break;
+      const uint32_t end = std::min(to, level.end);
+      if (result != nullptr) {  // the same starts go on, on finer voxels
+        std::vector<uint32_t> slots(hypotheses);
+        std::iota(slots.begin(), slots.end(), 0u);
+        fitter.continueFrom(slots);
+      }
+      writeEveryKth(fitter, all, level.stride);
+      blob_em::FitOptions run = options;
+      run.iterations = end - from;
+      run.hypotheses = hypotheses;
+      run.min_count *= level.stride;
+      result = &fitter.run(run);
+      from = end;
+    }
+    return result;
+  };
   const auto schedule = [&] {
     std::copy(initial.begin(), initial.end(), fitter.initialBlobs().begin());
-    blob_em::FitOptions first = options, rest = options;
-    first.iterations = prune_after;
-    fitter.continueFrom(fitter.run(first).best);
-    rest.iterations = options.iterations - prune_after;
-    rest.hypotheses = 1;
-    fitter.run(rest);
+    fitter.continueFrom(iterate(0, bench.prune_after, fitter.hypothesisCount())->best);
+    iterate(bench.prune_after, options.iterations, 1);
   };
-  return app::measure(schedule, [&] { return fitter.timings(); }, min_seconds);
+  const Measurement measured = app::measure(schedule, [&] { return fitter.timings(); }, min_seconds);
+  // The fitter's inputs as they were, for what is fitted or copied after.
+  writeEveryKth(fitter, all, 1);
+  std::copy(initial.begin(), initial.end(), fitter.initialBlobs().begin());
+  return measured;
 }
 
 nlohmann::json prunedJson(const Measurement& m) {
@@ -101,7 +153,12 @@ void runBenchBlobs(const GlobalOptions& global, const BenchBlobsOptions& bench) 
                            {"iterations", bench.iterations},
                            {"machine", {{"hardware_threads", std::thread::hardware_concurrency()}}}};
   const bool pruned = bench.prune_after > 0 && bench.prune_after < bench.iterations && bench.hypotheses > 1;
-  if (pruned) report["prune_after"] = bench.prune_after;
+  if (pruned) {
+    report["prune_after"] = bench.prune_after;
+    report["starts_stride"] = bench.starts_stride;
+    report["coarse_stride"] = bench.coarse_stride;
+    report["coarse_iterations"] = bench.coarse_iterations;
+  }
   const std::vector<blob_em::EmBlob> initial(cpu->initialBlobs().begin(), cpu->initialBlobs().end());
   const Measurement cpu_result = measure(*cpu, options, bench.seconds);
   const blob_em::BlobFitResult cpu_fit = cpu->run(options);
@@ -109,7 +166,7 @@ void runBenchBlobs(const GlobalOptions& global, const BenchBlobsOptions& bench) 
   report["cpu"]["threads"] = cpuThreadCount();
   std::optional<Measurement> cpu_pruned;
   if (pruned) {
-    cpu_pruned = measurePruned(*cpu, options, bench.prune_after, initial, bench.seconds);
+    cpu_pruned = measurePruned(*cpu, options, bench, initial, bench.seconds);
     report["cpu"]["pruned"] = prunedJson(*cpu_pruned);
   }
 
@@ -128,7 +185,7 @@ void runBenchBlobs(const GlobalOptions& global, const BenchBlobsOptions& bench) 
     report["vulkan"]["vs_cpu"] = differences(cpu_fit, *vulkan_fit);
     report["cpu_over_vulkan_ms"] = cpu_result.median_ms / vulkan_result->median_ms;
     if (pruned) {
-      vulkan_pruned = measurePruned(*vulkan, options, bench.prune_after, initial, bench.seconds);
+      vulkan_pruned = measurePruned(*vulkan, options, bench, initial, bench.seconds);
       report["vulkan"]["pruned"] = prunedJson(*vulkan_pruned);
     }
   } catch (const gpu::Unavailable& e) {
@@ -153,8 +210,10 @@ void runBenchBlobs(const GlobalOptions& global, const BenchBlobsOptions& bench) 
     fmt::print("  vulkan  unavailable: {}\n", report["vulkan"]["unavailable"].get<std::string>());
   }
   if (!pruned) return;
-  fmt::print("pruned (the tracker's schedule): every start {} iteration(s), then the best alone for {}\n", bench.prune_after,
-             bench.iterations - bench.prune_after);
+  fmt::print(
+      "pruned (the tracker's schedule): every start {} iteration(s) on every {}-th voxel, then the best alone for {}, the "
+      "iterations before {} on every {}-th voxel\n",
+      bench.prune_after, bench.starts_stride, bench.iterations - bench.prune_after, bench.coarse_iterations, bench.coarse_stride);
   fmt::print("  {:<7} {:>9.2f} ms per fit  ({} runs)\n", "cpu", cpu_pruned->median_ms, cpu_pruned->repeats);
   if (vulkan_pruned) fmt::print("  {:<7} {:>9.2f} ms per fit  ({} runs)\n", "vulkan", vulkan_pruned->median_ms, vulkan_pruned->repeats);
 }
@@ -175,6 +234,17 @@ void addBenchBlobsCommand(CLI::App& bench, const GlobalOptions& options) {
   blobs->add_option("--prune-after", opts->prune_after,
                     "Also time every start for this many iterations, then the best alone for the rest, as the tracker "
                     "fits (0: not)")
+      ->check(CLI::Range(0u, 1000u))
+      ->capture_default_str();
+  blobs->add_option("--starts-stride", opts->starts_stride,
+                    "The tracker's schedule: every start's first --prune-after iterations on every K-th voxel (weight K; 1: every voxel)")
+      ->check(CLI::Range(1u, 16u))
+      ->capture_default_str();
+  blobs->add_option("--coarse-stride", opts->coarse_stride,
+                    "The tracker's schedule: the best start's iterations before --coarse-iterations on every K-th voxel (1: every voxel)")
+      ->check(CLI::Range(1u, 16u))
+      ->capture_default_str();
+  blobs->add_option("--coarse-iterations", opts->coarse_iterations, "The tracker's schedule: iterations on every --coarse-stride-th voxel")
       ->check(CLI::Range(0u, 1000u))
       ->capture_default_str();
   blobs->add_option("--seconds", opts->seconds, "Minimum measuring time per backend")

@@ -61,6 +61,8 @@ struct BlobsCli {
   int learn_frames = 8;
   int em_iterations = tracking::ObserverOptions().em_iterations;
   int em_block = tracking::ObserverOptions().fit_block;
+  int coarse_stride = tracking::ObserverOptions().coarse_stride;
+  int coarse_iterations = tracking::ObserverOptions().coarse_iterations;
   int overlay_frame = -1;  // -1: the first fitted frame
   bool refine = false;
   bool layout = false;  // learn without split/merge; write the geometry to OUT/layout.txt
@@ -196,6 +198,8 @@ class BlobsRun {
     options.voxel = cli.voxel;
     options.em_iterations = cli.em_iterations;
     options.fit_block = cli.em_block;
+    options.coarse_stride = cli.coarse_stride;
+    options.coarse_iterations = cli.coarse_iterations;
     return options;
   }
 
@@ -332,6 +336,13 @@ void addBlobsCommand(CLI::App& app, const GlobalOptions& global) {
       ->capture_default_str();
   blobs->add_option("--em-block", cli->em_block, "Blob EM fits blocks of K x K x K voxels, each as one weighted voxel (1: every voxel)")
       ->check(CLI::Range(1, 8))
+      ->capture_default_str();
+  blobs->add_option("--coarse-stride", cli->coarse_stride,
+                    "Blob EM's iterations per frame before --coarse-iterations fit every K-th voxel (weight K), the rest every voxel (1: every voxel)")
+      ->check(CLI::Range(1, 16))
+      ->capture_default_str();
+  blobs->add_option("--coarse-iterations", cli->coarse_iterations, "Blob EM iterations per frame on every --coarse-stride-th voxel")
+      ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   blobs->add_option("--overlay-frame", cli->overlay_frame, "Frame of overlay.png (default: the first)");
   blobs->add_option("--voxel", cli->voxel, "Visual hull voxel size (m)")->check(CLI::Range(0.002, 0.5))->capture_default_str();

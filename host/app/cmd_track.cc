@@ -37,6 +37,9 @@ struct TrackCli {
   double follow = TrackSessionOptions().follow;
   int em_iterations = tracking::ObserverOptions().em_iterations;
   int em_block = tracking::ObserverOptions().fit_block;
+  int starts_stride = tracking::ObserverOptions().starts_stride;
+  int coarse_stride = tracking::ObserverOptions().coarse_stride;
+  int coarse_iterations = tracking::ObserverOptions().coarse_iterations;
   int hypotheses = tracking::TrackerOptions().hypotheses;
   int search_keep = tracking::ObserverOptions().search_keep;
   int search_prune_after = tracking::ObserverOptions().search_prune_after;
@@ -67,6 +70,9 @@ TrackSessionOptions sessionOptions(const GlobalOptions& global, const TrackCli& 
   options.tracker.observation.voxel = cli.voxel;
   options.tracker.observation.em_iterations = cli.em_iterations;
   options.tracker.observation.fit_block = cli.em_block;
+  options.tracker.observation.starts_stride = cli.starts_stride;
+  options.tracker.observation.coarse_stride = cli.coarse_stride;
+  options.tracker.observation.coarse_iterations = cli.coarse_iterations;
   options.tracker.hypotheses = cli.hypotheses;
   options.tracker.observation.search_keep = cli.search_keep;
   options.tracker.observation.search_prune_after = cli.search_prune_after;
@@ -240,6 +246,17 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
       ->capture_default_str();
   track->add_option("--em-block", cli->em_block, "Blob EM fits blocks of K x K x K voxels, each as one weighted voxel (1: every voxel)")
       ->check(CLI::Range(1, 8))
+      ->capture_default_str();
+  track->add_option("--starts-stride", cli->starts_stride,
+                    "Blob EM per frame: the --hypotheses starts' first iteration fits every K-th voxel (weight K; 1: every voxel)")
+      ->check(CLI::Range(1, 16))
+      ->capture_default_str();
+  track->add_option("--coarse-stride", cli->coarse_stride,
+                    "Blob EM per frame: the chosen start's iterations before --coarse-iterations fit every K-th voxel (weight K), the rest every voxel (1: every voxel)")
+      ->check(CLI::Range(1, 16))
+      ->capture_default_str();
+  track->add_option("--coarse-iterations", cli->coarse_iterations, "Blob EM iterations per frame on every --coarse-stride-th voxel")
+      ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   track->add_option("--hypotheses", cli->hypotheses, "Blob EM starts per frame: the last estimate and the clusters the VLMM predicts next")
       ->check(CLI::PositiveNumber)

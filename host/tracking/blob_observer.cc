@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <numeric>
+#include <optional>
 
 #include <Eigen/LU>
 #include <fmt/format.h>
@@ -42,6 +43,9 @@ BlobObserver::BlobObserver(const body::BodyModel& subject, vision::AppearanceMod
     : subject_(subject), appearance_(std::move(appearance)), fitter_(fitter), options_(options) {
   if (options_.em_iterations < 1 || options_.learn_iterations < 1) throw Error("blob EM needs at least one iteration");
   if (options_.fit_block < 1) throw Error(fmt::format("blob EM on blocks of {} voxels (at least 1)", options_.fit_block));
+  if (options_.starts_stride < 1 || options_.coarse_stride < 1 || options_.coarse_iterations < 0)
+    throw Error(fmt::format("blob EM's starts on every {}-th voxel, then every {}-th for {} iterations (strides ≥ 1, iterations ≥ 0)",
+                            options_.starts_stride, options_.coarse_stride, options_.coarse_iterations));
 }
 
 // The same voxels and floor as the fits, so that the gain compares like with like.
@@ -80,6 +84,8 @@ Presence BlobObserver::load(const Voxels& voxels) {
   fit_options_.colour_floor = kColourFloor;
   full_ = detailedVoxels(voxels, 1);
   if (options_.fit_block > 1) summary_ = detailedVoxels(voxels, options_.fit_block);  // else kFrame reads full_
+  if (options_.starts_stride > 1) starts_ = everyKthVoxel(detailed(Detail::kFrame).voxels, options_.starts_stride);
+  if (options_.coarse_stride > 1) coarse_ = everyKthVoxel(detailed(Detail::kFrame).voxels, options_.coarse_stride);
   search_built_ = false;  // kSearch reads full_ with search_stride 1, else search_, built when first asked for
   loaded_ = true;
   return Presence::kBody;
@@ -94,12 +100,13 @@ BlobObserver::Detailed BlobObserver::detailedVoxels(const Voxels& voxels, int bl
 BlobObserver::Detailed BlobObserver::everyKthVoxel(const VoxelSummary& voxels, int k) const {
   Detailed detailed;
   VoxelSummary& picked = detailed.voxels;
-  picked.block_size = options_.voxel;
+  picked.block_size = voxels.block_size;
   const std::size_t stride = static_cast<std::size_t>(k);
   for (std::size_t i = 0; i < voxels.size(); i += stride) {
     picked.positions.push_back(voxels.positions[i]);
     picked.colours.push_back(voxels.colours[i]);
-    picked.weights.push_back(static_cast<float>(std::min(stride, voxels.size() - i)));  // the weights sum to the voxels
+    const std::size_t end = std::min(i + stride, voxels.size());  // each stands for itself and the k − 1 after it
+    picked.weights.push_back(std::accumulate(voxels.weights.begin() + i, voxels.weights.begin() + end, 0.0f));
   }
   detailed.single = singleGaussianLogLikelihood(picked);
   return detailed;
@@ -114,18 +121,22 @@ const BlobObserver::Detailed& BlobObserver::detailed(Detail detail) {
   return detail == Detail::kFull || options_.fit_block == 1 ? full_ : summary_;
 }
 
-void BlobObserver::writeVoxels(Detail detail, std::uint32_t hypotheses) {
-  const Detailed& chosen = detailed(detail);
-  const VoxelSummary& voxels = chosen.voxels;
-  const auto count = static_cast<std::uint32_t>(voxels.size());
+void BlobObserver::sizeFitter(std::uint32_t hypotheses, std::size_t voxels) {
+  const auto count = static_cast<std::uint32_t>(voxels);
   const auto blobs = static_cast<std::uint32_t>(appearance_.size());
   // Resizing allocates: it happens when the search's batch comes or goes, or the hull grows.
   if (fitter_.hypothesisCount() != hypotheses || fitter_.maxVoxels() < count || fitter_.blobCount() != blobs) {
     fitter_.resize(std::max(fitter_.maxVoxels(), count + count / 2), hypotheses, blobs);
     written_ = nullptr;
   }
+}
+
+void BlobObserver::writeVoxels(const Detailed& chosen) {
   if (written_ == &chosen) return;
+  const VoxelSummary& voxels = chosen.voxels;
+  const auto count = static_cast<std::uint32_t>(voxels.size());
   std::span<blob_em::EmVoxel> slots = fitter_.voxels();
+  if (slots.size() < count) throw Error("blob EM: the fitter was sized for fewer voxels");  // a bug: sizeFitter first
   for (std::uint32_t i = 0; i < count; ++i) {
     slots[i] = blob_em::packVoxel(voxels.positions[i].cast<double>(), voxels.colours[i].cast<double>(), voxels.weights[i]);
   }
@@ -133,10 +144,25 @@ void BlobObserver::writeVoxels(Detail detail, std::uint32_t hypotheses) {
   written_ = &chosen;
 }
 
+std::vector<std::vector<Blob>> BlobObserver::placeStarts(const std::vector<Eigen::VectorXd>& poses) {
+  std::vector<std::vector<Blob>> starts(poses.size());
+  for (std::uint32_t h = 0; h < poses.size(); ++h) {
+    const auto placed = appearance_.place(body::forwardKinematics(subject_, poses[h]));
+    for (std::uint32_t b = 0; b < placed.size(); ++b) {
+      ColourBlob blob = placed[b];
+      starts[h].push_back({blob.shape, blob.weight});
+      blob.weight *= 1.0 - fit_options_.outlier_weight;
+      fitter_.initialBlob(h, b) = blob_em::packBlob(blob);
+    }
+  }
+  return starts;
+}
+
 namespace {
 
-// D_KL(F_h‖G_h) of eq. 6 for every hypothesis fitted: how far EM pulled its blobs.
-std::vector<double> divergences(const blob_em::BlobFitResult& results, const std::vector<std::vector<Blob>>& starts) {
+// D_KL(F_h‖G_h) of eq. 6 for every hypothesis fitted (slot i: start slots[i]): how far EM pulled its blobs.
+std::vector<double> divergences(const blob_em::BlobFitResult& results, const std::vector<std::vector<Blob>>& starts,
+                                const std::vector<std::uint32_t>& slots) {
   std::vector<double> divergence(results.hypotheses.size());
   for (std::size_t h = 0; h < divergence.size(); ++h) {
     const std::vector<ColourBlob>& fitted = results.hypotheses[h].blobs;
@@ -148,7 +174,7 @@ std::vector<double> divergences(const blob_em::BlobFitResult& results, const std
       observed.push_back({g.shape, g.weight / total});
       usable = usable && isSymmetricPositiveDefinite(g.shape.cov);
     }
-    divergence[h] = usable ? matchedMixtureKl(starts[h], observed) : INFINITY;
+    divergence[h] = usable ? matchedMixtureKl(starts[slots[h]], observed) : INFINITY;
   }
   return divergence;
 }
@@ -175,86 +201,126 @@ bool canGoOn(const blob_em::HypothesisFit& fit) {
   });
 }
 
-std::uint32_t bestOf(const std::vector<double>& score) {
-  return static_cast<std::uint32_t>(std::max_element(score.begin(), score.end()) - score.begin());
+std::vector<std::uint32_t> firstSlots(std::size_t count) {
+  std::vector<std::uint32_t> slots(count);
+  std::iota(slots.begin(), slots.end(), 0u);
+  return slots;
 }
 
 }  // namespace
 
+const blob_em::BlobFitResult* BlobObserver::iterate(const Schedule& schedule, std::uint32_t from, std::uint32_t to,
+                                                    std::uint32_t hypotheses, const Detailed*& voxels) {
+  const blob_em::BlobFitResult* results = nullptr;
+  for (const Schedule::Level& level : schedule.levels) {
+    if (level.end <= from) continue;
+    if (from >= to) break;
+    const std::uint32_t end = std::min(to, level.end);
+    if (results != nullptr) {  // the same starts go on, on the finer voxels
+      for (std::uint32_t h = 0; h < hypotheses; ++h)
+        if (!canGoOn(results->hypotheses[h])) return nullptr;
+      fitter_.continueFrom(firstSlots(hypotheses));
+    }
+    voxels = level.voxels;
+    writeVoxels(*voxels);
+    fit_options_.iterations = end - from;
+    fit_options_.hypotheses = hypotheses;
+    // A blob needs as many coarse voxels behind it as it needs voxels: else a single coarse voxel
+    // (weight k) moves it, and its covariance collapses onto that voxel.
+    fit_options_.min_count = blob_em::FitOptions().min_count * level.stride;
+    results = &fitter_.run(fit_options_);
+    from = end;
+  }
+  return results;
+}
+
+std::optional<BlobObserver::Chosen> BlobObserver::runSchedule(const Schedule& schedule,
+                                                              const std::vector<std::vector<Blob>>& starts) {
+  const auto hypotheses = static_cast<std::uint32_t>(starts.size());
+  const bool prune = schedule.keep < hypotheses;
+  Chosen chosen;
+  const blob_em::BlobFitResult* results =
+      iterate(schedule, 0, prune ? schedule.prune_after : schedule.iterations, hypotheses, chosen.voxels);
+  if (results == nullptr) return std::nullopt;
+  std::vector<std::uint32_t> slots = firstSlots(hypotheses);
+  chosen.divergence = divergences(*results, starts, slots);
+  chosen.score = scoresOf(*results, chosen.divergence);
+  if (prune) {
+    // The order the kept starts are taken in: by score, and those that do not explain the voxels
+    // well enough yet by how well they explain them (after five iterations they may).
+    std::vector<std::uint32_t> order = slots;
+    std::stable_sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) {
+      if (chosen.score[a] != chosen.score[b]) return chosen.score[a] > chosen.score[b];
+      return results->hypotheses[a].log_likelihood_per_voxel > results->hypotheses[b].log_likelihood_per_voxel;
+    });
+    // The best start is not usable yet: all of them have to go the whole way.
+    if (!(std::isfinite(chosen.score[order[0]]) && canGoOn(results->hypotheses[order[0]]))) return std::nullopt;
+    // The kept starts go on from where they are (slot i: start slots[i]); the others score −∞
+    // (see ObserverOptions::prune_after for why so few can be kept).
+    slots.clear();
+    for (std::size_t r = 0; r < order.size() && slots.size() < schedule.keep; ++r)
+      if (canGoOn(results->hypotheses[order[r]])) slots.push_back(order[r]);
+    fitter_.continueFrom(slots);
+    results = iterate(schedule, schedule.prune_after, schedule.iterations, static_cast<std::uint32_t>(slots.size()), chosen.voxels);
+    if (results == nullptr) return std::nullopt;
+    const std::vector<double> kept_divergence = divergences(*results, starts, slots);
+    const std::vector<double> kept_score = scoresOf(*results, kept_divergence);
+    std::fill(chosen.score.begin(), chosen.score.end(), -INFINITY);
+    for (std::size_t i = 0; i < slots.size(); ++i) {
+      chosen.score[slots[i]] = kept_score[i];
+      chosen.divergence[slots[i]] = kept_divergence[i];
+    }
+  }
+  // The best start among those fitted to the end, and its slot in the last run.
+  std::size_t slot = 0;
+  for (std::size_t i = 1; i < slots.size(); ++i)
+    if (chosen.score[slots[i]] > chosen.score[slots[slot]]) slot = i;
+  chosen.start = slots[slot];
+  chosen.fit = &results->hypotheses[slot];
+  return chosen;
+}
+
 BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector<double>* scores, Detail detail) {
   if (!loaded_) throw Error("blob EM before any voxels were loaded");
   if (poses.empty()) throw Error("blob EM needs at least one hypothesis");
-  const auto blobs = static_cast<std::uint32_t>(appearance_.size());
   const auto hypotheses = static_cast<std::uint32_t>(poses.size());
-  writeVoxels(detail, hypotheses);
-  fit_options_.voxel_size = detailed(detail).voxels.block_size;
-  fit_options_.hypotheses = 0;
-  std::vector<std::vector<Blob>> starts(hypotheses);
-  for (std::uint32_t h = 0; h < hypotheses; ++h) {
-    const auto placed = appearance_.place(body::forwardKinematics(subject_, poses[h]));
-    for (std::uint32_t b = 0; b < blobs; ++b) {
-      ColourBlob blob = placed[b];
-      starts[h].push_back({blob.shape, blob.weight});
-      blob.weight *= 1.0 - fit_options_.outlier_weight;
-      fitter_.initialBlob(h, b) = blob_em::packBlob(blob);
-    }
-  }
-  // Every start for prune_after iterations, then only the best `keep` for the rest.
-  const std::uint32_t iterations = fit_options_.iterations;
+  // Every start for prune_after iterations, then only the best `keep` for the rest; a frame's fit
+  // runs them on every starts_stride-th voxel, and the chosen start's iterations before
+  // coarse_iterations on every coarse_stride-th.
   const bool frame_fit = detail == Detail::kFrame;  // else a search's, or one that has to be right
+  Schedule schedule;
+  schedule.iterations = fit_options_.iterations;
+  const Detailed& fine = detailed(detail);
   const auto keep = static_cast<std::uint32_t>(frame_fit ? 1 : options_.search_keep > 0 ? options_.search_keep : hypotheses);
   const int prune_after = frame_fit ? options_.prune_after : options_.search_prune_after;
-  bool prune = hypotheses > keep && prune_after > 0 && static_cast<std::uint32_t>(prune_after) < iterations;
-  if (prune) fit_options_.iterations = static_cast<std::uint32_t>(prune_after);
-  const blob_em::BlobFitResult* results = &fitter_.run(fit_options_);
-  std::vector<double> divergence = divergences(*results, starts);
-  std::vector<double> score = scoresOf(*results, divergence);
-  // The order the kept starts are taken in: by score, and those that do not explain the voxels
-  // well enough yet by how well they explain them (after five iterations they may).
-  std::vector<std::uint32_t> order(hypotheses);
-  std::iota(order.begin(), order.end(), 0u);
-  std::stable_sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) {
-    if (score[a] != score[b]) return score[a] > score[b];
-    return results->hypotheses[a].log_likelihood_per_voxel > results->hypotheses[b].log_likelihood_per_voxel;
-  });
-  if (prune && !(std::isfinite(score[order[0]]) && canGoOn(results->hypotheses[order[0]]))) {
-    // The best start is not usable yet: all of them go the whole way.
-    prune = false;
-    fit_options_.iterations = iterations;
-    results = &fitter_.run(fit_options_);
-    divergence = divergences(*results, starts);
-    score = scoresOf(*results, divergence);
+  if (hypotheses > keep && prune_after > 0 && static_cast<std::uint32_t>(prune_after) < schedule.iterations) {
+    schedule.keep = keep;
+    schedule.prune_after = static_cast<std::uint32_t>(prune_after);
+    if (frame_fit && options_.starts_stride > 1)
+      schedule.levels.push_back({schedule.prune_after, &starts_, static_cast<std::uint32_t>(options_.starts_stride)});
   }
-  std::uint32_t best = bestOf(score);
-  const blob_em::HypothesisFit* chosen = &results->hypotheses[best];
-  if (prune) {
-    // The kept starts go on from where they are (slot i: start kept[i]); the others score −∞
-    // (see ObserverOptions::prune_after for why so few can be kept).
-    std::vector<std::uint32_t> kept;
-    for (std::size_t r = 0; r < order.size() && kept.size() < keep; ++r)
-      if (canGoOn(results->hypotheses[order[r]])) kept.push_back(order[r]);
-    fitter_.continueFrom(kept);
-    fit_options_.iterations = iterations - fit_options_.iterations;
-    fit_options_.hypotheses = static_cast<std::uint32_t>(kept.size());
-    results = &fitter_.run(fit_options_);
-    std::vector<std::vector<Blob>> kept_starts;
-    for (const std::uint32_t h : kept) kept_starts.push_back(starts[h]);
-    const std::vector<double> kept_divergence = divergences(*results, kept_starts);
-    const std::vector<double> kept_score = scoresOf(*results, kept_divergence);
-    std::fill(score.begin(), score.end(), -INFINITY);
-    for (std::size_t i = 0; i < kept.size(); ++i) {
-      score[kept[i]] = kept_score[i];
-      divergence[kept[i]] = kept_divergence[i];
-    }
-    const std::uint32_t slot = bestOf(kept_score);
-    best = kept[slot];
-    chosen = &results->hypotheses[slot];
+  // The last iteration always sees every voxel.
+  const auto coarse_end = std::min(schedule.iterations - 1, static_cast<std::uint32_t>(options_.coarse_iterations));
+  if (frame_fit && options_.coarse_stride > 1 && coarse_end > (schedule.levels.empty() ? 0 : schedule.levels.back().end))
+    schedule.levels.push_back({coarse_end, &coarse_, static_cast<std::uint32_t>(options_.coarse_stride)});
+  schedule.levels.push_back({schedule.iterations, &fine, 1});
+  sizeFitter(hypotheses, fine.voxels.size());
+  fit_options_.voxel_size = fine.voxels.block_size;
+  std::vector<std::vector<Blob>> starts = placeStarts(poses);
+  std::optional<Chosen> chosen = runSchedule(schedule, starts);
+  if (!chosen) {  // a start that had to go on could not: every start the whole way on the fine voxels
+    Schedule plain;
+    plain.iterations = schedule.iterations;
+    plain.levels.push_back({schedule.iterations, &fine, 1});
+    starts = placeStarts(poses);
+    chosen = runSchedule(plain, starts);
   }
-  if (scores) *scores = score;
-  fit_options_.iterations = iterations;
+  fit_options_.iterations = schedule.iterations;
   fit_options_.hypotheses = 0;
-  const double log_likelihood = chosen->log_likelihood_per_voxel;
-  return {chosen->blobs, log_likelihood, log_likelihood - detailed(detail).single, divergence[best], static_cast<int>(best)};
+  if (scores) *scores = chosen->score;
+  const double log_likelihood = chosen->fit->log_likelihood_per_voxel;
+  return {chosen->fit->blobs, log_likelihood, log_likelihood - chosen->voxels->single, chosen->divergence[chosen->start],
+          static_cast<int>(chosen->start)};
 }
 
 std::string BlobObserver::lostReason(const BlobFit& fit) const {

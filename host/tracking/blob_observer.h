@@ -99,6 +99,15 @@ struct ObserverOptions {
   // makes the tracker ~1.4× faster, but on the studio's test phrase and CMU 60_12 its error grew
   // (see Detail).
   int fit_block = 1;
+  // A frame's fit (Detail::kFrame) runs its starts' prune_after iterations on every
+  // starts_stride-th of its voxels, the chosen start's iterations before coarse_iterations (never
+  // the last) on every coarse_stride-th, and the rest on every voxel; each voxel of a stride k
+  // stands for itself and the k − 1 after it (the weights sum to the voxels'), and a blob needs k
+  // times blob EM's min_count behind it to move. EM's early iterations only have to bring the
+  // blobs near and tell the starts apart; the last one sees every voxel. Stride 1: every voxel.
+  int starts_stride = 8;
+  int coarse_stride = 4;
+  int coarse_iterations = 4;
 };
 
 // Which voxels a fit runs on. kFrame, the summary of fit_block³ blocks, for the fits of every
@@ -167,7 +176,40 @@ class BlobObserver {
   Detailed detailedVoxels(const Voxels& voxels, int block) const;  // the summary of `block`³ blocks
   Detailed everyKthVoxel(const VoxelSummary& voxels, int k) const;  // weight k each
   const Detailed& detailed(Detail detail);  // builds search_ on the frame's first search
-  void writeVoxels(Detail detail, std::uint32_t hypotheses);  // into the fitter, sized for them
+  // The iterations of one fit: which starts go how far, on which voxels.
+  struct Schedule {
+    // Iterations before `end` (after the level before) fit these voxels, each standing for `stride`.
+    struct Level {
+      std::uint32_t end;
+      const Detailed* voxels;
+      std::uint32_t stride;
+    };
+    std::uint32_t iterations = 0;
+    std::uint32_t keep = UINT32_MAX;  // starts kept after prune_after iterations (≥ the starts: no pruning)
+    std::uint32_t prune_after = 0;
+    std::vector<Level> levels;  // the last ends at `iterations`
+  };
+  // What a schedule ended with: every start's score and D_KL (ObserverOptions), the chosen start
+  // and its fit, and the voxels of the fit's last iterations.
+  struct Chosen {
+    std::vector<double> score, divergence;
+    std::uint32_t start = 0;
+    const blob_em::HypothesisFit* fit = nullptr;
+    const Detailed* voxels = nullptr;
+  };
+  // Sizes the fitter for `hypotheses` starts and `voxels` voxels (keeping what it holds if it is).
+  void sizeFitter(std::uint32_t hypotheses, std::size_t voxels);
+  void writeVoxels(const Detailed& voxels);  // into the fitter, unless they are there already
+  // F_h of every pose, written as the fitter's initial blobs (their weights times 1 − π₀).
+  std::vector<std::vector<Blob>> placeStarts(const std::vector<Eigen::VectorXd>& poses);
+  // EM iterations [from, to) of the fitter's first `hypotheses` slots, each on its level's
+  // voxels; `voxels` gets those of the last run.
+  // Null when a start has to go on to the fine voxels but its blobs cannot start EM again.
+  const blob_em::BlobFitResult* iterate(const Schedule& schedule, std::uint32_t from, std::uint32_t to,
+                                        std::uint32_t hypotheses, const Detailed*& voxels);
+  // The schedule from the initial blobs placeStarts wrote; nullopt when a start that had to go on
+  // could not (its blobs cannot start EM again), and the caller fits every start plainly.
+  std::optional<Chosen> runSchedule(const Schedule& schedule, const std::vector<std::vector<Blob>>& starts);
 
   const body::BodyModel& subject_;
   vision::AppearanceModel appearance_;
@@ -176,6 +218,7 @@ class BlobObserver {
   blob_em::FitOptions fit_options_;
   bool loaded_ = false;            // a frame holding a body is loaded
   Detailed full_, summary_;  // its voxels; their summary (fit_block > 1)
+  Detailed starts_, coarse_;  // every starts_stride-th, coarse_stride-th of kFrame's voxels (strides > 1)
   // The search's (search_stride > 1), taken from full_ (the voxels in their order) on the frame's
   // first search: most frames never search, and a copy of every other voxel and its
   // one-Gaussian fit on every frame would be wasted.

@@ -47,14 +47,20 @@
 #define BLOB_EM_GROUP_SIZE 64             // invocations per workgroup, both shaders
 #define BLOB_EM_VOXELS_PER_INVOCATION 8   // E-step voxels held per invocation
 #define BLOB_EM_BLOBS_PER_INVOCATION 3    // blobs whose statistics one invocation gathers
-#define BLOB_EM_TILE_VOXELS 1024          // voxels per accumulate workgroup, 512 per E-step batch
+// Voxels per workgroup: one E-step batch (64 invocations × 8). 512 and not 1024 since a frame's
+// fit runs its first iterations on every 8th or 4th voxel (tracking::ObserverOptions::
+// starts_stride): with 1024, 1 500 voxels made a full tile and half a tile for lavapipe's 2
+// threads, and 3 000 voxels 3 tiles, the third alone on one thread. Measured (bench blobs, 4 × 24 blobs): 3 000 voxels, one
+// iteration, 2.23 → 1.69 ms; the tracker's schedule 6.55 → 5.95 ms (at strides 4/4, three
+// coarse iterations); the whole 12 000-voxel fit 22.5 → 23.3 ms.
+#define BLOB_EM_TILE_VOXELS 512
 #define BLOB_EM_MAX_BLOBS 64              // blobs per hypothesis: one update invocation each
 // Hypotheses per accumulate workgroup (the dispatch's y: groups of them). Not all in one:
 // lavapipe (llvmpipe's loop limiter) ends every loop of an invocation once the invocation has
 // run 65 535 loop iterations in all, silently. One workgroup per tile for all of a search's
 // 360 starts ran ~2 × 360 × 18 E-step and 1024 statistics iterations per start, and the
 // statistics of every start after the ~50th were never written (their partial sums were
-// whatever the memory held). 16 hypotheses: 16 × (2 × 64 + 1024) ≈ 18 000 at most.
+// whatever the memory held). 16 hypotheses: 16 × (64 + 512) ≈ 9 200 at most.
 #define BLOB_EM_HYPOTHESES_PER_GROUP 16
 #define BLOB_EM_BINDING_VOXELS 0
 #define BLOB_EM_BINDING_BLOBS 1

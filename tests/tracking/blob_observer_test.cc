@@ -8,6 +8,7 @@
 #include <gtest/gtest.h>
 
 #include "body/body_model.h"
+#include "body/kinematics.h"
 #include "pipelines/blob_em/blob_em_cpu.h"
 #include "support/body_voxels.h"
 #include "support/test_seed.h"
@@ -54,6 +55,8 @@ TEST(BlobObserver, APrunedFitEndsWhereTheWholeFitOfTheChosenStartEnds) {
   const std::vector<Eigen::VectorXd> starts = threeStarts(scene, 0.5, 0.01, 0.6);
 
   ObserverOptions whole_options, pruned_options;
+  // Every iteration on every voxel here (see the coarse tests below).
+  for (ObserverOptions* options : {&whole_options, &pruned_options}) options->starts_stride = options->coarse_stride = 1;
   whole_options.prune_after = 0;
   whole_options.search_keep = 0;
   pruned_options.prune_after = 1;
@@ -150,6 +153,92 @@ TEST(BlobObserver, ASearchOnEveryKthVoxelChoosesAsTheWholeSearchDoes) {
   const BlobFit frame_expected = whole.fit({near}), frame_actual = strided.fit({near});
   EXPECT_DOUBLE_EQ(frame_actual.log_likelihood, frame_expected.log_likelihood);
   EXPECT_EQ(strided_fitter.voxelCount(), 8000u);
+}
+
+// A frame's fit on every k-th voxel first (ObserverOptions: the starts' first iteration on every
+// 8th, the chosen start's next three on every 4th, the last on every voxel) against the fit on
+// every voxel, both against the blobs the voxels were drawn from: the same start chosen, and
+// blob means nearly as close to the truth. Measured over 30 seeds: the means 0.87 cm from the
+// truth on every voxel, 1.21 cm on the coarse schedule (at worst 0.70 cm more; the worst blob
+// 2.4 against 4.6 cm: a blob of ~40 voxels moves ~σ/√40 ≈ 0.8 cm with the sample it is fitted
+// to, and one iteration on every voxel does not take all of that back), L/N at most 0.015 lower,
+// D_KL(F‖G) at most 0.11 higher.
+TEST(BlobObserver, AFrameFitOnCoarseVoxelsFirstLandsNearTheTruthAsTheFitOnEveryVoxelDoes) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const Scene scene = randomScene(rng, 8000);
+  const std::vector<Eigen::VectorXd> starts = threeStarts(scene, 0.5, 0.01, 0.6);
+  ObserverOptions whole_options, coarse_options;
+  whole_options.starts_stride = 1;
+  whole_options.coarse_stride = 1;
+  ASSERT_GT(coarse_options.starts_stride, 1);
+  ASSERT_GT(coarse_options.coarse_stride, 1);
+  blob_em::BlobFitterCpu whole_fitter, coarse_fitter;
+  BlobObserver whole(scene.body, scene.appearance, whole_fitter, whole_options);
+  BlobObserver coarse(scene.body, scene.appearance, coarse_fitter, coarse_options);
+  ASSERT_EQ(whole.load(scene.voxels), Presence::kBody);
+  ASSERT_EQ(coarse.load(scene.voxels), Presence::kBody);
+  const BlobFit expected = whole.fit(starts);
+  const BlobFit actual = coarse.fit(starts);
+  EXPECT_EQ(coarse_fitter.voxelCount(), 8000u) << "the last iteration fitted every voxel";
+  EXPECT_EQ(expected.hypothesis, 1);
+  EXPECT_EQ(actual.hypothesis, expected.hypothesis);
+  EXPECT_NEAR(actual.log_likelihood, expected.log_likelihood, 0.03);
+  EXPECT_NEAR(actual.divergence, expected.divergence, 0.2);
+  const std::vector<ColourBlob> truth = scene.appearance.place(body::forwardKinematics(scene.body, scene.truth));
+  ASSERT_EQ(actual.blobs.size(), truth.size());
+  ASSERT_EQ(expected.blobs.size(), truth.size());
+  double whole_error = 0, coarse_error = 0;
+  for (std::size_t j = 0; j < truth.size(); ++j) {
+    const double error = (actual.blobs[j].shape.mean - truth[j].shape.mean).norm();
+    EXPECT_LT(error, 0.07) << "blob " << j;
+    coarse_error += error / static_cast<double>(truth.size());
+    whole_error += (expected.blobs[j].shape.mean - truth[j].shape.mean).norm() / static_cast<double>(truth.size());
+  }
+  EXPECT_LT(coarse_error, 0.02);
+  EXPECT_LT(coarse_error, whole_error + 0.012);
+}
+
+// A blob with fewer voxels behind it than blob EM's min_count keeps its start; on coarse voxels it
+// needs as many coarse voxels, not one coarse voxel of weight k. The scene's outermost blob (a
+// hand's) loses every voxel within 25 cm but two at its mean, the first of them a coarse voxel:
+// its covariance must stay the start's, as on every voxel. (Counted by weight, the coarse voxel
+// alone moved the blob onto itself, σ ~6 mm, D_KL(F‖G) up by ~2.8 on a CMU frame.)
+TEST(BlobObserver, ABlobWithTooFewCoarseVoxelsKeepsItsStart) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  Scene scene = randomScene(rng, 8000);
+  const std::vector<ColourBlob> placed = scene.appearance.place(body::forwardKinematics(scene.body, scene.truth));
+  std::size_t outer = 0;
+  const auto reach = [&](std::size_t j) { return (placed[j].shape.mean - placed[0].shape.mean).norm(); };
+  for (std::size_t j = 1; j < placed.size(); ++j)
+    if (reach(j) > reach(outer)) outer = j;
+  const Eigen::Vector3f centre = placed[outer].shape.mean.cast<float>();
+  Voxels voxels;
+  for (int copy = 0; copy < 2; ++copy) {
+    voxels.positions.push_back(centre + Eigen::Vector3f(0.005f * static_cast<float>(copy), 0.0f, 0.0f));
+    voxels.colours.push_back(placed[outer].colour_mean.cast<float>());
+  }
+  for (std::size_t i = 0; i < scene.voxels.size(); ++i) {
+    if ((scene.voxels.positions[i] - centre).norm() < 0.25f) continue;
+    voxels.positions.push_back(scene.voxels.positions[i]);
+    voxels.colours.push_back(scene.voxels.colours[i]);
+  }
+  ObserverOptions whole_options, coarse_options;
+  whole_options.coarse_stride = 1;
+  coarse_options.coarse_stride = 8;
+  coarse_options.coarse_iterations = 4;
+  blob_em::BlobFitterCpu whole_fitter, coarse_fitter;
+  BlobObserver whole(scene.body, scene.appearance, whole_fitter, whole_options);
+  BlobObserver coarse(scene.body, scene.appearance, coarse_fitter, coarse_options);
+  ASSERT_EQ(whole.load(voxels), Presence::kBody);
+  ASSERT_EQ(coarse.load(voxels), Presence::kBody);
+  const ColourBlob expected = whole.fit({scene.truth}).blobs[outer];
+  const ColourBlob actual = coarse.fit({scene.truth}).blobs[outer];
+  ASSERT_LT(expected.count, 3.0) << "the blob is starved on every voxel";
+  EXPECT_LT((expected.shape.cov - placed[outer].shape.cov).norm(), 1e-6 * placed[outer].shape.cov.norm());
+  EXPECT_LT((actual.shape.cov - placed[outer].shape.cov).norm(), 1e-6 * placed[outer].shape.cov.norm());
+  EXPECT_LT((actual.shape.mean - placed[outer].shape.mean).norm(), 1e-6);
 }
 
 }  // namespace
