@@ -228,6 +228,7 @@ const blob_em::BlobFitResult* BlobObserver::iterate(const Schedule& schedule, st
     // A blob needs as many coarse voxels behind it as it needs voxels: else a single coarse voxel
     // (weight k) moves it, and its covariance collapses onto that voxel.
     fit_options_.min_count = blob_em::FitOptions().min_count * level.stride;
+    fit_options_.voxel_size = voxels->voxels.block_size;  // the floor for the voxels' own size
     results = &fitter_.run(fit_options_);
     from = end;
   }
@@ -305,7 +306,6 @@ BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector
     schedule.levels.push_back({coarse_end, &coarse_, static_cast<std::uint32_t>(options_.coarse_stride)});
   schedule.levels.push_back({schedule.iterations, &fine, 1});
   sizeFitter(hypotheses, fine.voxels.size());
-  fit_options_.voxel_size = fine.voxels.block_size;
   std::vector<std::vector<Blob>> starts = placeStarts(poses);
   std::optional<Chosen> chosen = runSchedule(schedule, starts);
   if (!chosen) {  // a start that had to go on could not: every start the whole way on the fine voxels

@@ -105,6 +105,19 @@ struct ObserverOptions {
   // stands for itself and the k − 1 after it (the weights sum to the voxels'), and a blob needs k
   // times blob EM's min_count behind it to move. EM's early iterations only have to bring the
   // blobs near and tell the starts apart; the last one sees every voxel. Stride 1: every voxel.
+  // Measured (VLMM, 150 frames, against every iteration on every voxel, the same binary):
+  // bench blobs' tracker schedule (12 000 voxels, 4 × 24 blobs, 5 iterations) 11.2 → 4.6–4.8 ms;
+  // blob EM in the tracker 9.5–10.8 → 4.2–4.7 ms a frame; the test phrase, seeds 1–6, 84.3,
+  // 80.8, 80.5, 79.0, 84.0, 82.9 → 85.6, 81.8, 80.7, 80.1, 82.3, 82.5 mm at 27–34 → 33–46 fps;
+  // CMU seeds 1–3 60_12 141, 145, 143 → 195, 161, 193, 94_13 264, 291, 294 → 289, 265, 263,
+  // 135_04 435, 454, 358 → 360, 163, 283 at 16–33 → 25–42 fps. Fitted at the true poses (`blobs`,
+  // one start, CMU 60_12): blob means 3.98 / 3.99 cm from the model's, 37 % within 3 cm either
+  // way, with every 4th voxel for four iterations; with every 8th, 4.07 cm and 35 %. On a
+  // synthetic frame the schedule leaves the means ~0.3 cm further from the truth
+  // (BlobObserver.AFrameFitOnCoarseVoxelsFirst… in tests/tracking/blob_observer_test.cc). Without
+  // the min_count rule a blob behind one coarse voxel collapsed onto it (σ 6 mm, D_KL(F‖G) 0.6 →
+  // 3.5 on CMU 60_12 frame 126). Searches keep search_stride: their 360 starts on every 8th or 4th
+  // voxel lost CMU 94_13 (585–650 mm, seeds 1–3).
   int starts_stride = 8;
   int coarse_stride = 4;
   int coarse_iterations = 4;
