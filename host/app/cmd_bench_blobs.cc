@@ -52,7 +52,8 @@ void writeEveryKth(blob_em::BlobFitter& fitter, const std::vector<blob_em::EmVox
   uint32_t count = 0;
   for (std::size_t i = 0; i < all.size(); i += k, ++count) {
     slots[count] = all[i];
-    slots[count].position.w = static_cast<float>(std::min<std::size_t>(k, all.size() - i));
+    slots[count].position.w = 0.0f;
+    for (std::size_t j = i; j < std::min<std::size_t>(i + k, all.size()); ++j) slots[count].position.w += all[j].position.w;
   }
   fitter.setVoxelCount(count);
 }
@@ -69,7 +70,7 @@ Measurement measurePruned(blob_em::BlobFitter& fitter, const blob_em::FitOptions
     uint32_t end, stride;
   };
   std::vector<Level> levels;
-  if (bench.starts_stride > 1) levels.push_back({bench.prune_after, bench.starts_stride});
+  levels.push_back({bench.prune_after, bench.starts_stride});
   const uint32_t coarse_end = std::min(bench.coarse_iterations, options.iterations - 1);
   if (bench.coarse_stride > 1 && coarse_end > (levels.empty() ? 0 : levels.back().end)) levels.push_back({coarse_end, bench.coarse_stride});
   levels.push_back({options.iterations, 1});
@@ -213,7 +214,8 @@ void runBenchBlobs(const GlobalOptions& global, const BenchBlobsOptions& bench) 
   fmt::print(
       "pruned (the tracker's schedule): every start {} iteration(s) on every {}-th voxel, then the best alone for {}, the "
       "iterations before {} on every {}-th voxel\n",
-      bench.prune_after, bench.starts_stride, bench.iterations - bench.prune_after, bench.coarse_iterations, bench.coarse_stride);
+      bench.prune_after, bench.starts_stride, bench.iterations - bench.prune_after,
+      std::max(bench.prune_after, std::min(bench.coarse_iterations, bench.iterations - 1)), bench.coarse_stride);
   fmt::print("  {:<7} {:>9.2f} ms per fit  ({} runs)\n", "cpu", cpu_pruned->median_ms, cpu_pruned->repeats);
   if (vulkan_pruned) fmt::print("  {:<7} {:>9.2f} ms per fit  ({} runs)\n", "vulkan", vulkan_pruned->median_ms, vulkan_pruned->repeats);
 }
@@ -244,7 +246,8 @@ void addBenchBlobsCommand(CLI::App& bench, const GlobalOptions& options) {
                     "The tracker's schedule: the best start's iterations before --coarse-iterations on every K-th voxel (1: every voxel)")
       ->check(CLI::Range(1u, 16u))
       ->capture_default_str();
-  blobs->add_option("--coarse-iterations", opts->coarse_iterations, "The tracker's schedule: iterations on every --coarse-stride-th voxel")
+  blobs->add_option("--coarse-iterations", opts->coarse_iterations,
+                    "The tracker's schedule: the best start's iterations before this one (never the last) on every --coarse-stride-th voxel")
       ->check(CLI::Range(0u, 1000u))
       ->capture_default_str();
   blobs->add_option("--seconds", opts->seconds, "Minimum measuring time per backend")

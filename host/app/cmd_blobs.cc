@@ -341,7 +341,8 @@ void addBlobsCommand(CLI::App& app, const GlobalOptions& global) {
                     "Blob EM's iterations per frame before --coarse-iterations fit every K-th voxel (weight K), the rest every voxel (1: every voxel)")
       ->check(CLI::Range(1, 16))
       ->capture_default_str();
-  blobs->add_option("--coarse-iterations", cli->coarse_iterations, "Blob EM iterations per frame on every --coarse-stride-th voxel")
+  blobs->add_option("--coarse-iterations", cli->coarse_iterations,
+                    "Blob EM per frame: the iterations before this one (never the last) fit every --coarse-stride-th voxel")
       ->check(CLI::NonNegativeNumber)
       ->capture_default_str();
   blobs->add_option("--overlay-frame", cli->overlay_frame, "Frame of overlay.png (default: the first)");

@@ -108,14 +108,17 @@ BlobObserver::Detailed BlobObserver::everyKthVoxel(const VoxelSummary& voxels, i
     const std::size_t end = std::min(i + stride, voxels.size());  // each stands for itself and the k − 1 after it
     picked.weights.push_back(std::accumulate(voxels.weights.begin() + i, voxels.weights.begin() + end, 0.0f));
   }
-  detailed.single = singleGaussianLogLikelihood(picked);
   return detailed;
 }
 
 const BlobObserver::Detailed& BlobObserver::detailed(Detail detail) {
   if (detail == Detail::kSearch) {
     if (options_.search_stride == 1) return full_;
-    if (!search_built_) search_ = everyKthVoxel(full_.voxels, options_.search_stride), search_built_ = true;
+    if (!search_built_) {  // a search's fits end on these voxels: its failure test needs their one-Gaussian L/N
+      search_ = everyKthVoxel(full_.voxels, options_.search_stride);
+      search_.single = singleGaussianLogLikelihood(search_.voxels);
+      search_built_ = true;
+    }
     return search_;
   }
   return detail == Detail::kFull || options_.fit_block == 1 ? full_ : summary_;
@@ -210,7 +213,7 @@ std::vector<std::uint32_t> firstSlots(std::size_t count) {
 }  // namespace
 
 const blob_em::BlobFitResult* BlobObserver::iterate(const Schedule& schedule, std::uint32_t from, std::uint32_t to,
-                                                    std::uint32_t hypotheses, const Detailed*& voxels) {
+                                                    std::uint32_t hypotheses) {
   const blob_em::BlobFitResult* results = nullptr;
   for (const Schedule::Level& level : schedule.levels) {
     if (level.end <= from) continue;
@@ -221,14 +224,13 @@ const blob_em::BlobFitResult* BlobObserver::iterate(const Schedule& schedule, st
         if (!canGoOn(results->hypotheses[h])) return nullptr;
       fitter_.continueFrom(firstSlots(hypotheses));
     }
-    voxels = level.voxels;
-    writeVoxels(*voxels);
+    writeVoxels(*level.voxels);
     fit_options_.iterations = end - from;
     fit_options_.hypotheses = hypotheses;
     // A blob needs as many coarse voxels behind it as it needs voxels: else a single coarse voxel
     // (weight k) moves it, and its covariance collapses onto that voxel.
     fit_options_.min_count = blob_em::FitOptions().min_count * level.stride;
-    fit_options_.voxel_size = voxels->voxels.block_size;  // the floor for the voxels' own size
+    fit_options_.voxel_size = level.voxels->voxels.block_size;  // the floor for the voxels' own size
     results = &fitter_.run(fit_options_);
     from = end;
   }
@@ -241,7 +243,7 @@ std::optional<BlobObserver::Chosen> BlobObserver::runSchedule(const Schedule& sc
   const bool prune = schedule.keep < hypotheses;
   Chosen chosen;
   const blob_em::BlobFitResult* results =
-      iterate(schedule, 0, prune ? schedule.prune_after : schedule.iterations, hypotheses, chosen.voxels);
+      iterate(schedule, 0, prune ? schedule.prune_after : schedule.iterations(), hypotheses);
   if (results == nullptr) return std::nullopt;
   std::vector<std::uint32_t> slots = firstSlots(hypotheses);
   chosen.divergence = divergences(*results, starts, slots);
@@ -262,7 +264,7 @@ std::optional<BlobObserver::Chosen> BlobObserver::runSchedule(const Schedule& sc
     for (std::size_t r = 0; r < order.size() && slots.size() < schedule.keep; ++r)
       if (canGoOn(results->hypotheses[order[r]])) slots.push_back(order[r]);
     fitter_.continueFrom(slots);
-    results = iterate(schedule, schedule.prune_after, schedule.iterations, static_cast<std::uint32_t>(slots.size()), chosen.voxels);
+    results = iterate(schedule, schedule.prune_after, schedule.iterations(), static_cast<std::uint32_t>(slots.size()));
     if (results == nullptr) return std::nullopt;
     const std::vector<double> kept_divergence = divergences(*results, starts, slots);
     const std::vector<double> kept_score = scoresOf(*results, kept_divergence);
@@ -289,37 +291,38 @@ BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector
   // runs them on every starts_stride-th voxel, and the chosen start's iterations before
   // coarse_iterations on every coarse_stride-th.
   const bool frame_fit = detail == Detail::kFrame;  // else a search's, or one that has to be right
-  Schedule schedule;
-  schedule.iterations = fit_options_.iterations;
+  const auto iterations = fit_options_.iterations;
   const Detailed& fine = detailed(detail);
+  Schedule schedule;
   const auto keep = static_cast<std::uint32_t>(frame_fit ? 1 : options_.search_keep > 0 ? options_.search_keep : hypotheses);
   const int prune_after = frame_fit ? options_.prune_after : options_.search_prune_after;
-  if (hypotheses > keep && prune_after > 0 && static_cast<std::uint32_t>(prune_after) < schedule.iterations) {
+  if (hypotheses > keep && prune_after > 0 && static_cast<std::uint32_t>(prune_after) < iterations) {
     schedule.keep = keep;
     schedule.prune_after = static_cast<std::uint32_t>(prune_after);
-    if (frame_fit && options_.starts_stride > 1)
-      schedule.levels.push_back({schedule.prune_after, &starts_, static_cast<std::uint32_t>(options_.starts_stride)});
+    if (frame_fit) {
+      const bool strided = options_.starts_stride > 1;
+      schedule.levels.push_back({schedule.prune_after, strided ? &starts_ : &fine, strided ? static_cast<std::uint32_t>(options_.starts_stride) : 1});
+    }
   }
   // The last iteration always sees every voxel.
-  const auto coarse_end = std::min(schedule.iterations - 1, static_cast<std::uint32_t>(options_.coarse_iterations));
+  const auto coarse_end = std::min(iterations - 1, static_cast<std::uint32_t>(options_.coarse_iterations));
   if (frame_fit && options_.coarse_stride > 1 && coarse_end > (schedule.levels.empty() ? 0 : schedule.levels.back().end))
     schedule.levels.push_back({coarse_end, &coarse_, static_cast<std::uint32_t>(options_.coarse_stride)});
-  schedule.levels.push_back({schedule.iterations, &fine, 1});
+  schedule.levels.push_back({iterations, &fine, 1});
   sizeFitter(hypotheses, fine.voxels.size());
   std::vector<std::vector<Blob>> starts = placeStarts(poses);
   std::optional<Chosen> chosen = runSchedule(schedule, starts);
-  if (!chosen) {  // a start that had to go on could not: every start the whole way on the fine voxels
+  if (!chosen) {  // every start the whole way on the fine voxels (see runSchedule)
     Schedule plain;
-    plain.iterations = schedule.iterations;
-    plain.levels.push_back({schedule.iterations, &fine, 1});
+    plain.levels.push_back({iterations, &fine, 1});
     starts = placeStarts(poses);
     chosen = runSchedule(plain, starts);
   }
-  fit_options_.iterations = schedule.iterations;
+  fit_options_.iterations = iterations;
   fit_options_.hypotheses = 0;
   if (scores) *scores = chosen->score;
   const double log_likelihood = chosen->fit->log_likelihood_per_voxel;
-  return {chosen->fit->blobs, log_likelihood, log_likelihood - chosen->voxels->single, chosen->divergence[chosen->start],
+  return {chosen->fit->blobs, log_likelihood, log_likelihood - fine.single, chosen->divergence[chosen->start],
           static_cast<int>(chosen->start)};
 }
 

@@ -187,28 +187,31 @@ class BlobObserver {
   };
   static double singleGaussianLogLikelihood(const VoxelSummary& voxels);
   Detailed detailedVoxels(const Voxels& voxels, int block) const;  // the summary of `block`³ blocks
-  Detailed everyKthVoxel(const VoxelSummary& voxels, int k) const;  // weight k each
+  // Every k-th voxel, standing for itself and the k − 1 after it (their weights summed); no
+  // one-Gaussian L/N (`single` stays 0: only the voxels a fit ends on need it).
+  Detailed everyKthVoxel(const VoxelSummary& voxels, int k) const;
   const Detailed& detailed(Detail detail);  // builds search_ on the frame's first search
   // The iterations of one fit: which starts go how far, on which voxels.
   struct Schedule {
-    // Iterations before `end` (after the level before) fit these voxels, each standing for `stride`.
+    // The iterations before `end` (from the level before's end) fit these voxels, each standing for
+    // `stride` of the fit's detail: blob EM's min_count is multiplied by it. (A search's own voxels,
+    // every search_stride-th, are its detail: there min_count stays as it was measured.)
     struct Level {
       std::uint32_t end;
       const Detailed* voxels;
       std::uint32_t stride;
     };
-    std::uint32_t iterations = 0;
     std::uint32_t keep = UINT32_MAX;  // starts kept after prune_after iterations (≥ the starts: no pruning)
     std::uint32_t prune_after = 0;
-    std::vector<Level> levels;  // the last ends at `iterations`
+    std::vector<Level> levels;  // the last on the fit's own voxels
+    std::uint32_t iterations() const { return levels.back().end; }
   };
   // What a schedule ended with: every start's score and D_KL (ObserverOptions), the chosen start
-  // and its fit, and the voxels of the fit's last iterations.
+  // and its fit.
   struct Chosen {
     std::vector<double> score, divergence;
     std::uint32_t start = 0;
     const blob_em::HypothesisFit* fit = nullptr;
-    const Detailed* voxels = nullptr;
   };
   // Sizes the fitter for `hypotheses` starts and `voxels` voxels (keeping what it holds if it is).
   void sizeFitter(std::uint32_t hypotheses, std::size_t voxels);
@@ -216,12 +219,12 @@ class BlobObserver {
   // F_h of every pose, written as the fitter's initial blobs (their weights times 1 − π₀).
   std::vector<std::vector<Blob>> placeStarts(const std::vector<Eigen::VectorXd>& poses);
   // EM iterations [from, to) of the fitter's first `hypotheses` slots, each on its level's
-  // voxels; `voxels` gets those of the last run.
-  // Null when a start has to go on to the fine voxels but its blobs cannot start EM again.
-  const blob_em::BlobFitResult* iterate(const Schedule& schedule, std::uint32_t from, std::uint32_t to,
-                                        std::uint32_t hypotheses, const Detailed*& voxels);
+  // voxels. Null when a start has to go on to the next level's voxels but its blobs cannot start
+  // EM again.
+  const blob_em::BlobFitResult* iterate(const Schedule& schedule, std::uint32_t from, std::uint32_t to, std::uint32_t hypotheses);
   // The schedule from the initial blobs placeStarts wrote; nullopt when a start that had to go on
-  // could not (its blobs cannot start EM again), and the caller fits every start plainly.
+  // could not (its blobs cannot start EM again) or the best start after pruning is not usable
+  // (no finite score), and the caller fits every start the whole way on the fit's own voxels.
   std::optional<Chosen> runSchedule(const Schedule& schedule, const std::vector<std::vector<Blob>>& starts);
 
   const body::BodyModel& subject_;

@@ -53,12 +53,13 @@
 // threads, and 3 000 voxels 3 tiles, the third alone on one thread. Measured (bench blobs, 4 × 24 blobs): 3 000 voxels, one
 // iteration, 2.23 → 1.69 ms; the tracker's schedule 6.55 → 5.95 ms (at strides 4/4, three
 // coarse iterations); the whole 12 000-voxel fit 22.5 → 23.3 ms.
-#define BLOB_EM_TILE_VOXELS 512
+#define BLOB_EM_TILE_VOXELS (BLOB_EM_GROUP_SIZE * BLOB_EM_VOXELS_PER_INVOCATION)
 #define BLOB_EM_MAX_BLOBS 64              // blobs per hypothesis: one update invocation each
 // Hypotheses per accumulate workgroup (the dispatch's y: groups of them). Not all in one:
 // lavapipe (llvmpipe's loop limiter) ends every loop of an invocation once the invocation has
 // run 65 535 loop iterations in all, silently. One workgroup per tile for all of a search's
-// 360 starts ran ~2 × 360 × 18 E-step and 1024 statistics iterations per start, and the
+// 360 starts ran ~2 × 360 × 18 E-step and 1024 statistics iterations per start (tiles of 1024
+// voxels then), and the
 // statistics of every start after the ~50th were never written (their partial sums were
 // whatever the memory held). 16 hypotheses: 16 × (64 + 512) ≈ 9 200 at most.
 #define BLOB_EM_HYPOTHESES_PER_GROUP 16

@@ -226,6 +226,7 @@ TEST(BlobObserver, ABlobWithTooFewCoarseVoxelsKeepsItsStart) {
   }
   ObserverOptions whole_options, coarse_options;
   whole_options.coarse_stride = 1;
+  coarse_options.em_iterations = 5;  // one start: iterations 0–3 on every 8th voxel, the last on every voxel
   coarse_options.coarse_stride = 8;
   coarse_options.coarse_iterations = 4;
   blob_em::BlobFitterCpu whole_fitter, coarse_fitter;
