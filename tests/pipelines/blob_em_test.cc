@@ -18,6 +18,7 @@
 #include "support/parity.h"
 #include "support/run_cli.h"
 #include "support/test_seed.h"
+#include "tracking/blob_observer.h"
 
 namespace pirouette::blob_em {
 namespace {
@@ -541,8 +542,12 @@ TEST(BlobEmBench, JsonHasBothBackendsAndTheyAgree) {
   EXPECT_NEAR(report["vulkan"]["best_log_likelihood_per_voxel"].get<double>(),
               report["cpu"]["best_log_likelihood_per_voxel"].get<double>(), 1e-4);
   EXPECT_LT(report["vulkan"]["vs_cpu"]["max_mean_difference_m"].get<double>(), 1e-5);
-  // The tracker's schedule (one iteration of both starts, then the best alone) on both backends.
+  // The tracker's schedule (one iteration of both starts, then the best alone, coarse to fine) on
+  // both backends.
   EXPECT_EQ(report["prune_after"], 1);
+  EXPECT_EQ(report["starts_stride"], tracking::ObserverOptions().starts_stride);
+  EXPECT_EQ(report["coarse_stride"], tracking::ObserverOptions().coarse_stride);
+  EXPECT_EQ(report["coarse_iterations"], tracking::ObserverOptions().coarse_iterations);
   EXPECT_GT(report["cpu"]["pruned"]["median_ms"].get<double>(), 0.0);
   EXPECT_GT(report["vulkan"]["pruned"]["median_ms"].get<double>(), 0.0);
 }
