@@ -66,18 +66,16 @@ void writeEveryKth(blob_em::BlobFitter& fitter, const std::vector<blob_em::EmVox
 Measurement measurePruned(blob_em::BlobFitter& fitter, const blob_em::FitOptions& options, const BenchBlobsOptions& bench,
                           const std::vector<blob_em::EmBlob>& initial, double min_seconds) {
   const std::vector<blob_em::EmVoxel> all(fitter.voxels().begin(), fitter.voxels().begin() + fitter.voxelCount());
-  struct Level {
-    uint32_t end, stride;
-  };
-  std::vector<Level> levels;
-  levels.push_back({bench.prune_after, bench.starts_stride});
-  const uint32_t coarse_end = std::min(bench.coarse_iterations, options.iterations - 1);
-  if (bench.coarse_stride > 1 && coarse_end > (levels.empty() ? 0 : levels.back().end)) levels.push_back({coarse_end, bench.coarse_stride});
-  levels.push_back({options.iterations, 1});
+  tracking::ObserverOptions tracker;
+  tracker.prune_after = static_cast<int>(bench.prune_after);
+  tracker.starts_stride = static_cast<int>(bench.starts_stride);
+  tracker.coarse_stride = static_cast<int>(bench.coarse_stride);
+  tracker.coarse_iterations = static_cast<int>(bench.coarse_iterations);
+  const std::vector<tracking::StrideLevel> levels = tracking::frameFitLevels(tracker, options.iterations, true);
   // Iterations [from, to) of the first `hypotheses`, each on its level's voxels.
   const auto iterate = [&](uint32_t from, uint32_t to, uint32_t hypotheses) {
     const blob_em::BlobFitResult* result = nullptr;
-    for (const Level& level : levels) {
+    for (const tracking::StrideLevel& level : levels) {
       if (level.end <= from) continue;
       if (from >= to) break;
       const uint32_t end = std::min(to, level.end);

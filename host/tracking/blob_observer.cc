@@ -28,6 +28,17 @@ double gaussianEntropyTerm(const Eigen::Matrix3d& cov) {  // −(average log-lik
 
 }  // namespace
 
+std::vector<StrideLevel> frameFitLevels(const ObserverOptions& options, std::uint32_t iterations, bool pruned) {
+  std::vector<StrideLevel> levels;
+  if (pruned) levels.push_back({static_cast<std::uint32_t>(options.prune_after), static_cast<std::uint32_t>(options.starts_stride), true});
+  // The last iteration always sees every voxel.
+  const auto coarse_end = std::min(iterations - 1, static_cast<std::uint32_t>(options.coarse_iterations));
+  if (options.coarse_stride > 1 && coarse_end > (levels.empty() ? 0 : levels.back().end))
+    levels.push_back({coarse_end, static_cast<std::uint32_t>(options.coarse_stride), false});
+  levels.push_back({iterations, 1, false});
+  return levels;
+}
+
 std::string toString(Presence presence) {
   switch (presence) {
     case Presence::kBody: return "body";
@@ -296,19 +307,19 @@ BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector
   Schedule schedule;
   const auto keep = static_cast<std::uint32_t>(frame_fit ? 1 : options_.search_keep > 0 ? options_.search_keep : hypotheses);
   const int prune_after = frame_fit ? options_.prune_after : options_.search_prune_after;
-  if (hypotheses > keep && prune_after > 0 && static_cast<std::uint32_t>(prune_after) < iterations) {
+  const bool pruned = hypotheses > keep && prune_after > 0 && static_cast<std::uint32_t>(prune_after) < iterations;
+  if (pruned) {
     schedule.keep = keep;
     schedule.prune_after = static_cast<std::uint32_t>(prune_after);
-    if (frame_fit) {
-      const bool strided = options_.starts_stride > 1;
-      schedule.levels.push_back({schedule.prune_after, strided ? &starts_ : &fine, strided ? static_cast<std::uint32_t>(options_.starts_stride) : 1});
-    }
   }
-  // The last iteration always sees every voxel.
-  const auto coarse_end = std::min(iterations - 1, static_cast<std::uint32_t>(options_.coarse_iterations));
-  if (frame_fit && options_.coarse_stride > 1 && coarse_end > (schedule.levels.empty() ? 0 : schedule.levels.back().end))
-    schedule.levels.push_back({coarse_end, &coarse_, static_cast<std::uint32_t>(options_.coarse_stride)});
-  schedule.levels.push_back({iterations, &fine, 1});
+  if (frame_fit) {
+    for (const StrideLevel& level : frameFitLevels(options_, iterations, pruned)) {
+      const Detailed* voxels = level.stride == 1 ? &fine : level.starts ? &starts_ : &coarse_;
+      schedule.levels.push_back({level.end, voxels, level.stride});
+    }
+  } else {
+    schedule.levels.push_back({iterations, &fine, 1});
+  }
   sizeFitter(hypotheses, fine.voxels.size());
   std::vector<std::vector<Blob>> starts = placeStarts(poses);
   std::optional<Chosen> chosen = runSchedule(schedule, starts);

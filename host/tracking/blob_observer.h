@@ -123,6 +123,17 @@ struct ObserverOptions {
   int coarse_iterations = 4;
 };
 
+// The voxels of a frame's fit by iteration (ObserverOptions::starts_stride, coarse_stride,
+// coarse_iterations): iterations before `end` (from the previous level's end) on every
+// `stride`-th voxel, the last level on every voxel (stride 1). `pruned`: the starts are pruned
+// after prune_after iterations (more starts than are kept), which then form the first level.
+struct StrideLevel {
+  std::uint32_t end;
+  std::uint32_t stride;
+  bool starts;  // the starts' level (every starts_stride-th voxel), else coarse_stride's or every voxel
+};
+std::vector<StrideLevel> frameFitLevels(const ObserverOptions& options, std::uint32_t iterations, bool pruned);
+
 // Which voxels a fit runs on. kFrame, the summary of fit_block³ blocks, for the fits of every
 // frame; kFull, every voxel, for what has to be right once: appearance learning and a search's
 // lead (kSearch below: its many starts).

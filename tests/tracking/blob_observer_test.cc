@@ -3,6 +3,7 @@
 // to the end would, with the same choice.
 #include "tracking/blob_observer.h"
 
+#include <array>
 #include <cmath>
 
 #include <gtest/gtest.h>
@@ -153,6 +154,32 @@ TEST(BlobObserver, ASearchOnEveryKthVoxelChoosesAsTheWholeSearchDoes) {
   const BlobFit frame_expected = whole.fit({near}), frame_actual = strided.fit({near});
   EXPECT_DOUBLE_EQ(frame_actual.log_likelihood, frame_expected.log_likelihood);
   EXPECT_EQ(strided_fitter.voxelCount(), 8000u);
+}
+
+// The levels of a frame's fit, as ObserverOptions documents them: the starts' iterations on every
+// starts_stride-th voxel when they are pruned, the chosen start's before coarse_iterations on
+// every coarse_stride-th, never the last iteration.
+TEST(BlobObserver, AFrameFitsLevelsAreTheDocumentedOnes) {
+  const auto levels = [](const ObserverOptions& options, std::uint32_t iterations, bool pruned) {
+    std::vector<std::array<std::uint32_t, 3>> out;
+    for (const StrideLevel& l : frameFitLevels(options, iterations, pruned)) out.push_back({l.end, l.stride, l.starts ? 1u : 0u});
+    return out;
+  };
+  using Levels = std::vector<std::array<std::uint32_t, 3>>;
+  ObserverOptions options;  // prune after 1, starts every 8th, then every 4th before iteration 4
+  EXPECT_EQ(levels(options, 5, true), (Levels{{1, 8, 1}, {4, 4, 0}, {5, 1, 0}}));
+  EXPECT_EQ(levels(options, 5, false), (Levels{{4, 4, 0}, {5, 1, 0}}));
+  EXPECT_EQ(levels(options, 3, false), (Levels{{2, 4, 0}, {3, 1, 0}})) << "the last iteration on every voxel";
+  EXPECT_EQ(levels(options, 1, false), (Levels{{1, 1, 0}}));
+  ObserverOptions plain_starts = options;
+  plain_starts.starts_stride = 1;
+  EXPECT_EQ(levels(plain_starts, 5, true), (Levels{{1, 1, 1}, {4, 4, 0}, {5, 1, 0}})) << "the starts on every voxel";
+  ObserverOptions late = options;
+  late.prune_after = 4;
+  EXPECT_EQ(levels(late, 5, true), (Levels{{4, 8, 1}, {5, 1, 0}})) << "no coarse level inside the starts' one";
+  ObserverOptions no_coarse = options;
+  no_coarse.coarse_stride = 1;
+  EXPECT_EQ(levels(no_coarse, 5, false), (Levels{{5, 1, 0}}));
 }
 
 // A frame's fit on every k-th voxel first (ObserverOptions: the starts' first iteration on every
