@@ -337,14 +337,7 @@ void addBlobsCommand(CLI::App& app, const GlobalOptions& global) {
   blobs->add_option("--em-block", cli->em_block, "Blob EM fits blocks of K x K x K voxels, each as one weighted voxel (1: every voxel)")
       ->check(CLI::Range(1, 8))
       ->capture_default_str();
-  blobs->add_option("--coarse-stride", cli->coarse_stride,
-                    "Blob EM's iterations per frame before --coarse-iterations fit every K-th voxel (weight K), the rest every voxel (1: every voxel)")
-      ->check(CLI::Range(1, 16))
-      ->capture_default_str();
-  blobs->add_option("--coarse-iterations", cli->coarse_iterations,
-                    "Blob EM per frame: the iterations before this one (never the last) fit every --coarse-stride-th voxel")
-      ->check(CLI::NonNegativeNumber)
-      ->capture_default_str();
+  addCoarseFitOptions(blobs, cli->coarse_stride, cli->coarse_iterations);
   blobs->add_option("--overlay-frame", cli->overlay_frame, "Frame of overlay.png (default: the first)");
   blobs->add_option("--voxel", cli->voxel, "Visual hull voxel size (m)")->check(CLI::Range(0.002, 0.5))->capture_default_str();
   blobs->add_option("--foreground", cli->foreground, "auto | silhouettes | background")->capture_default_str();

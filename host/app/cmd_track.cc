@@ -251,14 +251,7 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
                     "Blob EM per frame: the --hypotheses starts' iteration before the best is chosen fits every K-th voxel (weight K; 1: every voxel)")
       ->check(CLI::Range(1, 16))
       ->capture_default_str();
-  track->add_option("--coarse-stride", cli->coarse_stride,
-                    "Blob EM per frame: the chosen start's iterations before --coarse-iterations fit every K-th voxel (weight K), the rest every voxel (1: every voxel)")
-      ->check(CLI::Range(1, 16))
-      ->capture_default_str();
-  track->add_option("--coarse-iterations", cli->coarse_iterations,
-                    "Blob EM per frame: the chosen start's iterations before this one (never the last) fit every --coarse-stride-th voxel")
-      ->check(CLI::NonNegativeNumber)
-      ->capture_default_str();
+  addCoarseFitOptions(track, cli->coarse_stride, cli->coarse_iterations);
   track->add_option("--hypotheses", cli->hypotheses, "Blob EM starts per frame: the last estimate and the clusters the VLMM predicts next")
       ->check(CLI::PositiveNumber)
       ->capture_default_str();

@@ -228,4 +228,18 @@ LiveSummary trackLiveInto(TrackSession& session, io::FrameSync& sync, const Live
   return summary;
 }
 
+void addCoarseFitOptions(CLI::App* command, int& coarse_stride, int& coarse_iterations) {
+  command
+      ->add_option("--coarse-stride", coarse_stride,
+                   "Blob EM per frame: the chosen start's iterations before --coarse-iterations fit every K-th voxel (weight K), "
+                   "the rest every voxel (1: every voxel)")
+      ->check(CLI::Range(1, 16))
+      ->capture_default_str();
+  command
+      ->add_option("--coarse-iterations", coarse_iterations,
+                   "Blob EM per frame: the chosen start's iterations before this one (never the last) fit every --coarse-stride-th voxel")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+}
+
 }  // namespace pirouette::app

@@ -43,6 +43,10 @@ tracking::Voxels voxelsOf(const carve::CarveGrid& grid, const carve::CarveResult
 // Particles per filter when none are asked for: the paper's §6 set-up.
 int defaultParticles(tracking::FilterKind filter);
 
+// --coarse-stride and --coarse-iterations (tracking::ObserverOptions::coarse_stride,
+// coarse_iterations), for the commands that fit blobs to frames.
+void addCoarseFitOptions(CLI::App* command, int& coarse_stride, int& coarse_iterations);
+
 // The subject's proportions: FOLDER/meta.json's "subject" segments when present (what a
 // calibration session would measure), else the built-in body model.
 body::BodyModel subjectOf(const std::filesystem::path& folder);
