@@ -46,6 +46,7 @@ struct TrackCli {
   int search_stride = tracking::ObserverOptions().search_stride;
   int search_refine = tracking::TrackerOptions().refine_starts;
   bool refine = tracking::TrackerOptions().refine_estimate;
+  bool limb_search = tracking::TrackerOptions().limb_search;
   bool force = false;
   // --live
   std::vector<std::string> live;
@@ -79,6 +80,7 @@ TrackSessionOptions sessionOptions(const GlobalOptions& global, const TrackCli& 
   options.tracker.observation.search_stride = cli.search_stride;
   options.tracker.refine_starts = cli.search_refine;
   options.tracker.refine_estimate = cli.refine;
+  options.tracker.limb_search = cli.limb_search;
   options.tracker.seed = global.seed;
   return options;
 }
@@ -272,6 +274,9 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
   track->add_flag("--refine,!--no-refine", cli->refine,
                   "Refine each frame's estimate by articulated EM on the voxels and move a tenth of the particles onto it "
                   "(default); --no-refine: the estimate is the particles' weighted mean, as in the paper");
+  track->add_flag("--limb-search,!--no-limb-search", cli->limb_search,
+                  "Before refining, try every limb of the estimate at the limb angles of every behaviour-model cluster "
+                  "centre and keep the likeliest (default); --no-limb-search: refine from the weighted mean alone");
   track->add_option("--appearance", cli->appearance, "Start from this appearance model instead of learning one");
   track->add_flag("--force", cli->force, "Replace the track files in a non-empty output folder");
   track->add_option("--live", cli->live, "Track these sources as they come, one per camera of --calib: /dev/videoN or an index, a video, an image folder")

@@ -35,6 +35,32 @@ std::vector<int> leanEntries(const body::BodyModel& body) {
   return entries;
 }
 
+std::vector<Limb> limbs(const body::BodyModel& body, const vision::AppearanceModel& appearance) {
+  const auto& segments = body.segments();
+  std::vector<bool> spine(segments.size(), false);
+  for (int segment = body.findSegment("head"); segment >= 0; segment = segments[segment].parent) spine[segment] = true;
+  // Each segment's limb: the one its first ancestor off the spine (or itself) starts; -1 on the spine.
+  std::vector<int> limb_of(segments.size(), -1);
+  std::vector<Limb> out;
+  for (std::size_t s = 0; s < segments.size(); ++s) {  // parents come before their children
+    if (spine[s]) continue;
+    const int parent = segments[s].parent;
+    if (parent < 0) continue;  // no head: no spine, no limbs
+    if (spine[parent]) {
+      limb_of[s] = static_cast<int>(out.size());
+      out.emplace_back();
+    } else {
+      limb_of[s] = limb_of[parent];
+    }
+    if (limb_of[s] < 0) continue;
+    for (const int dof : segments[s].dofs) out[limb_of[s]].entries.push_back(body::kRootDofs + dof);
+  }
+  for (std::size_t j = 0; j < appearance.size(); ++j) {
+    if (const int limb = limb_of[appearance.blobs()[j].segment]; limb >= 0) out[limb].blobs.push_back(static_cast<int>(j));
+  }
+  return out;
+}
+
 PoseRefiner::PoseRefiner(const body::BodyModel& subject, const vision::AppearanceModel& appearance, const Voxels& voxels,
                          RefineOptions options)
     : subject_(subject), appearance_(appearance), options_(options) {
@@ -76,6 +102,11 @@ PoseRefiner::Placed PoseRefiner::place(const Eigen::VectorXd& pose) const {
   return placed;
 }
 
+double PoseRefiner::logTerm(const Placed& placed, std::size_t i, std::size_t j) const {
+  const double dx = (placed.space[j].whitening * (positions_[i] - placed.space[j].mean)).squaredNorm();
+  return placed.log_weight[j] + colour_terms_[i * placed.blobs.size() + j] - 0.5 * dx;
+}
+
 // One block's share of the E-step: its voxels' log densities summed, and with `with_means` their
 // responsibilities' sums r_ij x_i and r_ij per blob.
 void PoseRefiner::expectBlock(const Placed& placed, std::size_t begin, std::size_t end, bool with_means, Sums& sums) const {
@@ -84,10 +115,8 @@ void PoseRefiner::expectBlock(const Placed& placed, std::size_t begin, std::size
   std::vector<double> p(blobs);
   for (std::size_t i = begin; i < end; ++i) {
     double top = log_outlier_;
-    const double* colour_terms = colour_terms_.data() + i * blobs;
     for (std::size_t j = 0; j < blobs; ++j) {
-      const double dx = (placed.space[j].whitening * (positions_[i] - placed.space[j].mean)).squaredNorm();
-      p[j] = placed.log_weight[j] + colour_terms[j] - 0.5 * dx;
+      p[j] = logTerm(placed, i, j);
       top = std::max(top, p[j]);
     }
     double sum = std::exp(log_outlier_ - top);
@@ -173,6 +202,77 @@ Eigen::VectorXd PoseRefiner::refine(Eigen::VectorXd pose, double* log_likelihood
     current = std::move(*best_expected);
   }
   if (log_likelihood) *log_likelihood = current.score;
+  return pose;
+}
+
+namespace {
+// ln Σ e^t. Terms kLogNegligible under the largest are dropped without their exponential, as
+// in the E-step; when only the largest is left, no logarithm either (most voxels are far from a limb).
+double logSumExp(const std::vector<double>& terms) {
+  const double top = *std::max_element(terms.begin(), terms.end());
+  double sum = 0;
+  for (const double t : terms)
+    if (t - top >= kLogNegligible) sum += t == top ? 1.0 : std::exp(t - top);
+  return sum == 1.0 ? top : top + std::log(sum);
+}
+// Candidates whose angles on `entries` differ from every one kept (the first, the pose's own,
+// always kept) by more than `tolerance` somewhere: cluster centres often share a limb's angles.
+std::vector<Eigen::VectorXd> distinctOn(const std::vector<int>& entries, const Eigen::VectorXd& pose,
+                                        const std::vector<Eigen::VectorXd>& candidates, double tolerance) {
+  std::vector<Eigen::VectorXd> kept = {pose};
+  for (const Eigen::VectorXd& candidate : candidates) {
+    Eigen::VectorXd trial = pose;
+    for (const int e : entries) trial[e] = candidate[e];
+    const bool seen = std::any_of(kept.begin(), kept.end(), [&](const Eigen::VectorXd& k) {
+      return std::all_of(entries.begin(), entries.end(), [&](int e) { return std::abs(k[e] - trial[e]) <= tolerance; });
+    });
+    if (!seen) kept.push_back(std::move(trial));
+  }
+  return kept;
+}
+constexpr double kDistinctRad = 0.1;
+}  // namespace
+
+Eigen::VectorXd PoseRefiner::searchLimbs(Eigen::VectorXd pose, const std::vector<Eigen::VectorXd>& candidates) const {
+  const std::size_t blobs = appearance_.size();
+  const std::size_t stride = std::max<std::size_t>(1, positions_.size() / std::max(options_.limb_voxels, 1));
+  const std::size_t voxels = (positions_.size() + stride - 1) / stride;  // voxel v is positions_[v · stride]
+  std::vector<double> rest(voxels);
+  for (const Limb& limb : limbs(subject_, appearance_)) {
+    if (limb.blobs.empty() || limb.entries.empty()) continue;
+    std::vector<bool> in_limb(blobs, false);
+    for (const int j : limb.blobs) in_limb[j] = true;
+    // Every voxel's log density from the outliers and the blobs off the limb, which no candidate moves.
+    const Placed placed = place(pose);
+    parallelFor(voxels, [&](std::size_t first, std::size_t last) {
+      std::vector<double> terms;
+      for (std::size_t i = first; i < last; ++i) {
+        terms.assign(1, log_outlier_);
+        for (std::size_t j = 0; j < blobs; ++j)
+          if (!in_limb[j]) terms.push_back(logTerm(placed, i * stride, j));
+        rest[i] = logSumExp(terms);
+      }
+    }, kExpectBlock);
+    // The candidates share the threads, each summed over its voxels in order: the choice does
+    // not depend on the threads.
+    const std::vector<Eigen::VectorXd> trials = distinctOn(limb.entries, pose, candidates, kDistinctRad);
+    std::vector<double> totals(trials.size());
+    parallelFor(trials.size(), [&](std::size_t first, std::size_t last) {
+      std::vector<double> terms;
+      for (std::size_t c = first; c < last; ++c) {
+        const Placed moved = place(trials[c]);
+        double total = 0;
+        for (std::size_t i = 0; i < voxels; ++i) {
+          terms.assign(1, rest[i]);
+          for (const int j : limb.blobs) terms.push_back(logTerm(moved, i * stride, j));
+          total += logSumExp(terms);
+        }
+        totals[c] = total;
+      }
+    }, 1);
+    const Eigen::VectorXd best_pose = trials[std::max_element(totals.begin(), totals.end()) - totals.begin()];
+    pose = best_pose;
+  }
   return pose;
 }
 

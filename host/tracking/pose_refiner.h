@@ -41,6 +41,11 @@ struct RefineOptions {
   int steps = 5;              // LM steps per M-step
   int max_voxels = 3000;
   double outlier_weight = 0.05;
+  // searchLimbs: at most this many of the refinement's voxels, taken evenly. Measured on the CMU
+  // takes (150 frames, seeds 1–6, average max-joint mm): 3000 gave 172 / 225 / 184 (60_12, 94_13,
+  // 135_04), 1500 165 / 232 / 180, 1000 163 / 238 / 143 — level, and 1000 the cheapest (the search
+  // 4.9 → 1.9 ms a frame on the test phrase).
+  int limb_voxels = 1000;
 };
 
 class PoseRefiner {
@@ -53,6 +58,14 @@ class PoseRefiner {
 
   // `log_likelihood`, when given, gets L at the returned pose.
   Eigen::VectorXd refine(Eigen::VectorXd pose, double* log_likelihood = nullptr) const;
+  // A search over the limbs, one at a time (limbs() below): each limb's angles are set to
+  // those of whichever of `candidates` (full poses; only their limb angles are read) gives
+  // the highest L, the pose's own among them. Why: articulated EM only climbs, and cannot lift
+  // an arm out of the torso's voxels or swap a leg it holds bent for the straight one; the
+  // tracker gives the behaviour model's cluster centres here (tracker.h, limb_search).
+  // Only the limb's blobs move, so each candidate's L costs the limb's blobs per voxel, not
+  // every blob's.
+  Eigen::VectorXd searchLimbs(Eigen::VectorXd pose, const std::vector<Eigen::VectorXd>& candidates) const;
   // L(q) per voxel used.
   double logLikelihood(const Eigen::VectorXd& pose) const;
 
@@ -68,6 +81,8 @@ class PoseRefiner {
     std::vector<double> counts;          // Σ_i r_ij
   };
   void expectBlock(const Placed& placed, std::size_t begin, std::size_t end, bool with_means, Sums& sums) const;
+  // Voxel i's log density terms ln π_j N(x_i; μ_j, Σ_j) N(c_i; ν_j, Λ_j) of blob j.
+  double logTerm(const Placed& placed, std::size_t i, std::size_t j) const;
 
   const body::BodyModel& subject_;
   const vision::AppearanceModel& appearance_;
@@ -81,5 +96,14 @@ class PoseRefiner {
 // The pose entries of the lean: root pitch and roll, and the DOFs of the segments from the root
 // to the one named "head" (none beyond the root's when the model has no head).
 std::vector<int> leanEntries(const body::BodyModel& body);
+
+// The limbs: the subtrees that hang off the spine (the segments from the root to the "head"),
+// with the pose entries of their DOFs and the appearance blobs on their segments. For the
+// built-in body: the two arms and the two legs. None when the model has no head.
+struct Limb {
+  std::vector<int> entries;  // pose vector indices
+  std::vector<int> blobs;    // appearance blob indices
+};
+std::vector<Limb> limbs(const body::BodyModel& body, const vision::AppearanceModel& appearance);
 
 }  // namespace pirouette::tracking

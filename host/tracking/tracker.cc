@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <numeric>
 
 #include <fmt/format.h>
 
@@ -68,6 +67,8 @@ Tracker::Tracker(body::BodyModel subject, const motion::MotionModel& model, visi
   if (options_.particles < 1) throw Error("the tracker needs at least one particle");
   if (options_.hypotheses < 1) throw Error("blob EM needs at least one hypothesis");
   last_pose_ = subject_.restPose();
+  for (int k = 0; k < static_cast<int>(model_.clusters.size()); ++k)
+    limb_candidates_.push_back(propagator_.clusterPose(k, last_pose_.head<6>()));
 }
 
 // The best starts are cluster centres placed by the hull's centroid (and, after a false alarm,
@@ -234,7 +235,11 @@ void Tracker::estimate(const Voxels& voxels, FrameEstimate& out) {
     if (weights_[p] > weights_[heaviest]) heaviest = p;
   }
   mean[3] = std::atan2(yaw_sin, yaw_cos);
-  if (options_.refine_estimate) mean = PoseRefiner(subject_, appearance(), voxels, options_.refine).refine(mean);
+  if (options_.refine_estimate) {
+    const PoseRefiner refiner(subject_, appearance(), voxels, options_.refine);
+    if (options_.limb_search) mean = refiner.searchLimbs(mean, limb_candidates_);
+    mean = refiner.refine(mean);
+  }
   out.pose = mean;
   out.cluster = particles_[heaviest].cluster;
   out.state = particles_[heaviest].state;

@@ -75,6 +75,12 @@ struct TrackerOptions {
   // 139 → 94 mm (the refined estimate reported but not fed back: 134 and 124 mm).
   bool refine_estimate = true;
   double estimate_share = 0.1;
+  // Before the refinement (so only with refine_estimate), each limb of the weighted mean tries the limb angles of every
+  // behaviour-model cluster centre and keeps the likeliest (PoseRefiner::searchLimbs), for every
+  // filter: the baselines' searches start from the same centres. Measured (VLMM, 150 frames,
+  // seeds 1–6, average max-joint mm, without → with): CMU 60_12 184 → 163, 94_13 276 → 238,
+  // 135_04 343 → 143.
+  bool limb_search = true;
   double survival = 0.1;        // ρ: tempered weights keep ρ·N effective particles
   double max_beta = 200;
   int appearance_frames = 8;    // frames collected before the appearance is learned; 0: never (the refinement then holds the lean all along, pose_refiner.h)
@@ -132,6 +138,7 @@ class Tracker {
   TrackerOptions options_;
   Propagator propagator_;
   Rng rng_;
+  std::vector<Eigen::VectorXd> limb_candidates_;  // the cluster centres' poses (PoseRefiner::searchLimbs)
 
   std::vector<Particle> particles_;
   std::vector<double> weights_;

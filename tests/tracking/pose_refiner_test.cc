@@ -112,6 +112,97 @@ TEST(PoseRefiner, TheLayoutLeavesTheLeanAndALearnedAppearanceRefinesIt) {
   EXPECT_NEAR(refined[roll], truth[roll], 0.1);
 }
 
+TEST(PoseRefiner, TheLimbsAreTheArmsAndTheLegsWithTheirBlobs) {
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
+  const std::vector<Limb> found = limbs(body, appearance);
+  const auto entriesOf = [&](std::initializer_list<const char*> names) {
+    std::vector<int> out;
+    for (const char* name : names) out.push_back(body.poseIndex(name));
+    return out;
+  };
+  ASSERT_EQ(found.size(), 4u);
+  EXPECT_EQ(found[0].entries, entriesOf({"l_upper_arm.elevate", "l_upper_arm.swing", "l_forearm.twist", "l_forearm.flex"}));
+  EXPECT_EQ(found[1].entries, entriesOf({"r_upper_arm.elevate", "r_upper_arm.swing", "r_forearm.twist", "r_forearm.flex"}));
+  EXPECT_EQ(found[2].entries, entriesOf({"l_thigh.flex", "l_thigh.abduct", "l_shin.twist", "l_shin.flex", "l_foot.flex"}));
+  EXPECT_EQ(found[3].entries, entriesOf({"r_thigh.flex", "r_thigh.abduct", "r_shin.twist", "r_shin.flex", "r_foot.flex"}));
+  // Every blob off the spine is on exactly one limb, and the limb is its segment's.
+  std::vector<int> owner(appearance.size(), -1);
+  for (std::size_t l = 0; l < found.size(); ++l) {
+    for (const int j : found[l].blobs) {
+      EXPECT_EQ(owner[j], -1);
+      owner[j] = static_cast<int>(l);
+    }
+  }
+  for (std::size_t j = 0; j < appearance.size(); ++j) {
+    const std::string& segment = body.segments()[appearance.blobs()[j].segment].name;
+    const bool on_spine = segment == "pelvis" || segment == "abdomen" || segment == "chest" || segment == "head";
+    EXPECT_EQ(owner[j] == -1, on_spine) << segment;
+  }
+}
+
+// A limb's choice made from its own blobs' terms is the one the whole likelihood makes.
+TEST(PoseRefiner, ALimbSearchChoosesWhatTheWholeLikelihoodChooses) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
+  const Eigen::VectorXd lower = body.lowerBounds(), upper = body.upperBounds();
+  const auto randomPose = [&] {
+    Eigen::VectorXd pose = body.restPose();
+    pose.head<4>() << 0.1, -0.2, 0.95, 0.4;
+    for (int e = body::kRootDofs; e < pose.size(); ++e) pose[e] = rng.uniform(lower[e], upper[e]);
+    return pose;
+  };
+  const Voxels voxels = testing::drawBodyVoxels(body, appearance, randomPose(), 4000, 0.05, rng);
+  RefineOptions options;
+  options.max_voxels = 4000;
+  const PoseRefiner refiner(body, appearance, voxels, options);
+  std::vector<Eigen::VectorXd> candidates;
+  for (int c = 0; c < 12; ++c) candidates.push_back(randomPose());
+  const Eigen::VectorXd start = randomPose();
+  // By brute force: each limb in turn takes the candidate (or keeps its angles) whose whole-pose L is highest.
+  Eigen::VectorXd expected = start;
+  for (const Limb& limb : limbs(body, appearance)) {
+    Eigen::VectorXd best = expected;
+    for (const Eigen::VectorXd& candidate : candidates) {
+      Eigen::VectorXd trial = expected;
+      for (const int e : limb.entries) trial[e] = candidate[e];
+      if (refiner.logLikelihood(trial) > refiner.logLikelihood(best)) best = trial;
+    }
+    expected = best;
+  }
+  const Eigen::VectorXd searched = refiner.searchLimbs(start, candidates);
+  EXPECT_EQ(searched, expected);
+  EXPECT_GE(refiner.logLikelihood(searched), refiner.logLikelihood(start));
+}
+
+// An arm down where the voxels have it out, and a leg straight where they have it bent: from
+// the behaviour model's poses the search takes back the limbs articulated EM cannot reach.
+TEST(PoseRefiner, ALimbSearchTakesBackAnArmAndALegFromTheCandidates) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
+  Eigen::VectorXd truth = body.restPose();  // the arms out
+  truth.head<4>() << 0.1, -0.2, 0.95, 0.4;
+  truth[body.poseIndex("r_thigh.flex")] = -0.8, truth[body.poseIndex("r_shin.flex")] = 1.2;
+  const Voxels voxels = testing::drawBodyVoxels(body, appearance, truth, 20000, 0.05, rng);
+  RefineOptions options;
+  options.max_voxels = 20000;
+  const PoseRefiner refiner(body, appearance, voxels, options);
+  Eigen::VectorXd start = truth;
+  start[body.poseIndex("l_upper_arm.elevate")] = body.lowerBounds()[body.poseIndex("l_upper_arm.elevate")];
+  start[body.poseIndex("r_thigh.flex")] = start[body.poseIndex("r_shin.flex")] = 0;
+  // The truth's arm in one candidate and its leg in another, each among wrong limbs.
+  Eigen::VectorXd with_arm = body.restPose(), with_leg = body.restPose();
+  with_arm[body.poseIndex("r_thigh.flex")] = 0.5;
+  for (const char* name : {"r_thigh.flex", "r_shin.flex"}) with_leg[body.poseIndex(name)] = truth[body.poseIndex(name)];
+  with_leg[body.poseIndex("l_upper_arm.elevate")] = 0.3;
+  const Eigen::VectorXd searched = refiner.searchLimbs(start, {with_leg, with_arm});
+  for (int e = 0; e < truth.size(); ++e) EXPECT_DOUBLE_EQ(searched[e], truth[e]) << body.poseName(e);
+}
+
 TEST(PoseRefiner, NeedsVoxels) {
   const body::BodyModel& body = body::BodyModel::builtin();
   const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
