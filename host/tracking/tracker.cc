@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numeric>
 
 #include <fmt/format.h>
 
@@ -68,7 +69,7 @@ Tracker::Tracker(body::BodyModel subject, const motion::MotionModel& model, visi
   if (options_.hypotheses < 1) throw Error("blob EM needs at least one hypothesis");
   last_pose_ = subject_.restPose();
   for (int k = 0; k < static_cast<int>(model_.clusters.size()); ++k)
-    limb_candidates_.push_back(propagator_.clusterPose(k, last_pose_.head<6>()));
+    cluster_poses_.push_back(propagator_.clusterPose(k, last_pose_.head<6>()));
 }
 
 // The best starts are cluster centres placed by the hull's centroid (and, after a false alarm,
@@ -237,7 +238,7 @@ void Tracker::estimate(const Voxels& voxels, FrameEstimate& out) {
   mean[3] = std::atan2(yaw_sin, yaw_cos);
   if (options_.refine_estimate) {
     const PoseRefiner refiner(subject_, appearance(), voxels, options_.refine);
-    if (options_.limb_search) mean = refiner.searchLimbs(mean, limb_candidates_);
+    if (options_.limb_search) mean = refiner.searchLimbs(mean, limbCandidates());
     mean = refiner.refine(mean);
   }
   out.pose = mean;
@@ -247,6 +248,18 @@ void Tracker::estimate(const Voxels& voxels, FrameEstimate& out) {
   last_pose_ = mean;
   last_cluster_ = out.cluster;
   last_state_ = out.state;
+}
+
+std::vector<Eigen::VectorXd> Tracker::limbCandidates() const {
+  std::vector<Eigen::VectorXd> candidates = cluster_poses_;
+  std::vector<std::size_t> order(particles_.size());
+  std::iota(order.begin(), order.end(), 0);
+  const auto heaviest = std::min<std::size_t>(order.size(), std::max(options_.limb_particles, 0));
+  std::partial_sort(order.begin(), order.begin() + heaviest, order.end(), [&](std::size_t a, std::size_t b) {
+    return weights_[a] > weights_[b] || (weights_[a] == weights_[b] && a < b);  // ties by index: the same picks every run
+  });
+  for (std::size_t c = 0; c < heaviest; ++c) candidates.push_back(propagator_.pose(particles_[order[c]]));
+  return candidates;
 }
 
 void Tracker::moveToEstimate(const Eigen::VectorXd& pose) {

@@ -75,12 +75,15 @@ struct TrackerOptions {
   // 139 → 94 mm (the refined estimate reported but not fed back: 134 and 124 mm).
   bool refine_estimate = true;
   double estimate_share = 0.1;
-  // Before the refinement (so only with refine_estimate), each limb of the weighted mean tries the limb angles of every
-  // behaviour-model cluster centre and keeps the likeliest (PoseRefiner::searchLimbs), for every
-  // filter: the baselines' searches start from the same centres. Measured (VLMM, 150 frames,
-  // seeds 1–6, average max-joint mm, without → with): CMU 60_12 184 → 163, 94_13 276 → 238,
-  // 135_04 343 → 143.
+  // Before the refinement (so only with refine_estimate), each limb of the weighted mean tries
+  // the limb angles of every behaviour-model cluster centre and of the limb_particles heaviest
+  // particles, and keeps the likeliest (PoseRefiner::searchLimbs); for every filter, as the
+  // baselines' searches start from the same centres. Measured (VLMM, 150 frames, seeds 1–6,
+  // average max-joint mm; none / the centres / the centres and the 16 heaviest particles):
+  // CMU 60_12 184 / 163 / 177, 94_13 276 / 238 / 234, 135_04 343 / 143 / 109 (the centres alone
+  // lost 135_04's kick at one seed in six, 325 mm; with the particles every seed gave 106–115).
   bool limb_search = true;
+  int limb_particles = 16;
   double survival = 0.1;        // ρ: tempered weights keep ρ·N effective particles
   double max_beta = 200;
   int appearance_frames = 8;    // frames collected before the appearance is learned; 0: never (the refinement then holds the lean all along, pose_refiner.h)
@@ -129,6 +132,8 @@ class Tracker {
   // Moves options_.estimate_share of the (resampled) particles to the pose, keeping their
   // velocities, clusters and VLMM states.
   void moveToEstimate(const Eigen::VectorXd& pose);
+  // The limb search's candidates: every cluster centre, then the limb_particles heaviest particles.
+  std::vector<Eigen::VectorXd> limbCandidates() const;
   void resample();
 
   body::BodyModel subject_;
@@ -138,7 +143,7 @@ class Tracker {
   TrackerOptions options_;
   Propagator propagator_;
   Rng rng_;
-  std::vector<Eigen::VectorXd> limb_candidates_;  // the cluster centres' poses (PoseRefiner::searchLimbs)
+  std::vector<Eigen::VectorXd> cluster_poses_;  // the cluster centres' poses, the limb search's first candidates
 
   std::vector<Particle> particles_;
   std::vector<double> weights_;
