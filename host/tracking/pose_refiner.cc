@@ -66,6 +66,7 @@ PoseRefiner::PoseRefiner(const body::BodyModel& subject, const vision::Appearanc
     : subject_(subject), appearance_(appearance), options_(options) {
   if (voxels.size() == 0) throw Error("pose refinement needs voxels");
   if (!appearance_.learned()) held_ = leanEntries(subject_);
+  limbs_ = limbs(subject_, appearance_);
   const std::size_t stride = std::max<std::size_t>(1, voxels.size() / std::max(options_.max_voxels, 1));
   Eigen::Vector3d lo = Eigen::Vector3d::Constant(INFINITY), hi = -lo;
   for (std::size_t i = 0; i < voxels.size(); i += stride) {
@@ -207,12 +208,13 @@ Eigen::VectorXd PoseRefiner::refine(Eigen::VectorXd pose, double* log_likelihood
 
 namespace {
 // ln Σ e^t. Terms kLogNegligible under the largest are dropped without their exponential, as
-// in the E-step; when only the largest is left, no logarithm either (most voxels are far from a limb).
+// in the E-step (a NaN is not dropped: it shows in L, as there); when only the largest is left,
+// no logarithm either (most voxels are far from a limb).
 double logSumExp(const std::vector<double>& terms) {
   const double top = *std::max_element(terms.begin(), terms.end());
   double sum = 0;
   for (const double t : terms)
-    if (t - top >= kLogNegligible) sum += t == top ? 1.0 : std::exp(t - top);
+    if (!(t - top < kLogNegligible)) sum += t == top ? 1.0 : std::exp(t - top);
   return sum == 1.0 ? top : top + std::log(sum);
 }
 // Candidates whose angles on `entries` differ from every one kept (the first, the pose's own,
@@ -238,11 +240,14 @@ Eigen::VectorXd PoseRefiner::searchLimbs(Eigen::VectorXd pose, const std::vector
   const std::size_t stride = std::max<std::size_t>(1, positions_.size() / std::max(options_.limb_voxels, 1));
   const std::size_t voxels = (positions_.size() + stride - 1) / stride;  // voxel v is positions_[v · stride]
   std::vector<double> rest(voxels);
-  for (const Limb& limb : limbs(subject_, appearance_)) {
-    if (limb.blobs.empty() || limb.entries.empty()) continue;
+  for (const Limb& limb : limbs_) {
+    if (limb.blobs.empty()) continue;
+    const std::vector<Eigen::VectorXd> trials = distinctOn(limb.entries, pose, candidates, kDistinctRad);
+    if (trials.size() == 1) continue;  // nothing to choose from but the pose's own angles
     std::vector<bool> in_limb(blobs, false);
     for (const int j : limb.blobs) in_limb[j] = true;
-    // Every voxel's log density from the outliers and the blobs off the limb, which no candidate moves.
+    // Every voxel's log density from the outliers and the blobs off the limb, which no candidate
+    // moves (a blob is placed from its own segment's frame alone).
     const Placed placed = place(pose);
     parallelFor(voxels, [&](std::size_t first, std::size_t last) {
       std::vector<double> terms;
@@ -254,8 +259,7 @@ Eigen::VectorXd PoseRefiner::searchLimbs(Eigen::VectorXd pose, const std::vector
       }
     }, kExpectBlock);
     // The candidates share the threads, each summed over its voxels in order: the choice does
-    // not depend on the threads.
-    const std::vector<Eigen::VectorXd> trials = distinctOn(limb.entries, pose, candidates, kDistinctRad);
+    // not depend on the threads (and a tie keeps the first, the pose's own angles).
     std::vector<double> totals(trials.size());
     parallelFor(trials.size(), [&](std::size_t first, std::size_t last) {
       std::vector<double> terms;
@@ -270,8 +274,7 @@ Eigen::VectorXd PoseRefiner::searchLimbs(Eigen::VectorXd pose, const std::vector
         totals[c] = total;
       }
     }, 1);
-    const Eigen::VectorXd best_pose = trials[std::max_element(totals.begin(), totals.end()) - totals.begin()];
-    pose = best_pose;
+    pose = trials[std::max_element(totals.begin(), totals.end()) - totals.begin()];
   }
   return pose;
 }

@@ -11,7 +11,7 @@
 // mean x̄_j = Σ_i r_ij x_i / N_j by minimising Σ_j N_j |x̄_j − μ_j(q)|² in the metric Σ_j(q)⁻¹
 // (body/point_fit.h, a few LM steps); then, because EM crawls where blobs overlap (~5 mm of
 // a 10 cm offset per round), the step is stretched ×2, ×4 while L grows (monotone: ×1 is
-// kept unless a longer step is better). CPU, on at most `max_voxels` of the frame's voxels
+// kept unless a longer step is better). CPU, on about `max_voxels` of the frame's voxels
 // taken evenly.
 //
 // With the body file's layout (an appearance not learned yet) the lean stays as the pose has it:
@@ -36,15 +36,24 @@
 
 namespace pirouette::tracking {
 
+// The limbs: the subtrees that hang off the spine (the segments from the root to the "head"),
+// with the pose entries of their DOFs and the appearance blobs on their segments. For the
+// built-in body: the two arms and the two legs. None when the model has no head.
+struct Limb {
+  std::vector<int> entries;  // pose vector indices
+  std::vector<int> blobs;    // appearance blob indices
+};
+
 struct RefineOptions {
   int rounds = 10;
   int steps = 5;              // LM steps per M-step
-  int max_voxels = 3000;
+  int max_voxels = 3000;      // every ⌊n / max_voxels⌋-th of the frame's n voxels (all when fewer): under twice this many
   double outlier_weight = 0.05;
-  // searchLimbs: at most this many of the refinement's voxels, taken evenly. Measured on the CMU
-  // takes (150 frames, seeds 1–6, average max-joint mm): 3000 gave 172 / 225 / 184 (60_12, 94_13,
-  // 135_04), 1500 165 / 232 / 180, 1000 163 / 238 / 143 — level, and 1000 the cheapest (the search
-  // 4.9 → 1.9 ms a frame on the test phrase).
+  // searchLimbs: every ⌊n / limb_voxels⌋-th of the refinement's n voxels (all when fewer), so
+  // under twice this many (~1200 of a CMU frame's ~3700). Measured on the CMU takes with the cluster
+  // centres as the only candidates (150 frames, seeds 1–6, average max-joint mm): 3000 gave 172 /
+  // 225 / 184 (60_12, 94_13, 135_04), 1500 165 / 232 / 180, 1000 163 / 238 / 143 — level, and 1000
+  // the cheapest (the search 4.9 → 1.9 ms a frame on the test phrase).
   int limb_voxels = 1000;
 };
 
@@ -62,7 +71,8 @@ class PoseRefiner {
   // those of whichever of `candidates` (full poses; only their limb angles are read) gives
   // the highest L, the pose's own among them. Why: articulated EM only climbs, and cannot lift
   // an arm out of the torso's voxels or swap a leg it holds bent for the straight one; the
-  // tracker gives the behaviour model's cluster centres here (tracker.h, limb_search).
+  // tracker gives the behaviour model's cluster centres and its heaviest particles here
+  // (tracker.h, limb_search).
   // Only the limb's blobs move, so each candidate's L costs the limb's blobs per voxel, not
   // every blob's.
   Eigen::VectorXd searchLimbs(Eigen::VectorXd pose, const std::vector<Eigen::VectorXd>& candidates) const;
@@ -91,19 +101,14 @@ class PoseRefiner {
   std::vector<double> colour_terms_;  // voxel i, blob j at i·blobs + j: ln π_j + ln N(c_i; ν_j, Λ_j), π with the outliers' share out
   double log_outlier_ = 0;
   std::vector<int> held_;  // pose entries the refinement leaves: the lean, while the appearance is the layout
+  std::vector<Limb> limbs_;
 };
 
 // The pose entries of the lean: root pitch and roll, and the DOFs of the segments from the root
 // to the one named "head" (none beyond the root's when the model has no head).
 std::vector<int> leanEntries(const body::BodyModel& body);
 
-// The limbs: the subtrees that hang off the spine (the segments from the root to the "head"),
-// with the pose entries of their DOFs and the appearance blobs on their segments. For the
-// built-in body: the two arms and the two legs. None when the model has no head.
-struct Limb {
-  std::vector<int> entries;  // pose vector indices
-  std::vector<int> blobs;    // appearance blob indices
-};
+// The limbs of `body` (Limb above).
 std::vector<Limb> limbs(const body::BodyModel& body, const vision::AppearanceModel& appearance);
 
 }  // namespace pirouette::tracking

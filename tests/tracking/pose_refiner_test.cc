@@ -141,7 +141,8 @@ TEST(PoseRefiner, TheLimbsAreTheArmsAndTheLegsWithTheirBlobs) {
   }
 }
 
-// A limb's choice made from its own blobs' terms is the one the whole likelihood makes.
+// A limb's choice made from its own blobs' terms on every k-th voxel is the one the whole
+// likelihood makes on those voxels.
 TEST(PoseRefiner, ALimbSearchChoosesWhatTheWholeLikelihoodChooses) {
   PIROUETTE_FRESH_SEED(seed);
   Rng rng(seed);
@@ -154,12 +155,22 @@ TEST(PoseRefiner, ALimbSearchChoosesWhatTheWholeLikelihoodChooses) {
     for (int e = body::kRootDofs; e < pose.size(); ++e) pose[e] = rng.uniform(lower[e], upper[e]);
     return pose;
   };
-  const Voxels voxels = testing::drawBodyVoxels(body, appearance, randomPose(), 4000, 0.05, rng);
+  // Every voxel four times in a row: the search, on every 4th, sees each once; searched on the
+  // first quarter (a stride not applied) it would see a quarter of the body.
+  constexpr int kUnique = 1000, kRepeats = 4;
+  const Voxels unique = testing::drawBodyVoxels(body, appearance, randomPose(), kUnique, 0.05, rng);
+  Voxels repeated;
+  for (std::size_t i = 0; i < unique.size(); ++i) {
+    for (int r = 0; r < kRepeats; ++r) repeated.positions.push_back(unique.positions[i]), repeated.colours.push_back(unique.colours[i]);
+  }
   RefineOptions options;
-  options.max_voxels = 4000;
-  const PoseRefiner refiner(body, appearance, voxels, options);
+  options.max_voxels = kUnique * kRepeats;
+  options.limb_voxels = kUnique;
+  const PoseRefiner searcher(body, appearance, repeated, options);
+  options.max_voxels = kUnique;
+  const PoseRefiner whole(body, appearance, unique, options);  // the same voxels once each, the same outlier box
   std::vector<Eigen::VectorXd> candidates;
-  for (int c = 0; c < 12; ++c) candidates.push_back(randomPose());
+  for (int c = 0; c < 40; ++c) candidates.push_back(randomPose());
   const Eigen::VectorXd start = randomPose();
   // By brute force: each limb in turn takes the candidate (or keeps its angles) whose whole-pose L is highest.
   Eigen::VectorXd expected = start;
@@ -168,13 +179,13 @@ TEST(PoseRefiner, ALimbSearchChoosesWhatTheWholeLikelihoodChooses) {
     for (const Eigen::VectorXd& candidate : candidates) {
       Eigen::VectorXd trial = expected;
       for (const int e : limb.entries) trial[e] = candidate[e];
-      if (refiner.logLikelihood(trial) > refiner.logLikelihood(best)) best = trial;
+      if (whole.logLikelihood(trial) > whole.logLikelihood(best)) best = trial;
     }
     expected = best;
   }
-  const Eigen::VectorXd searched = refiner.searchLimbs(start, candidates);
-  EXPECT_EQ(searched, expected);
-  EXPECT_GE(refiner.logLikelihood(searched), refiner.logLikelihood(start));
+  ASSERT_NE(expected, start);  // some limb moved, or the test would show nothing
+  EXPECT_EQ(searcher.searchLimbs(start, candidates), expected);
+  EXPECT_EQ(searcher.searchLimbs(start, {}), start);
 }
 
 // An arm down where the voxels have it out, and a leg straight where they have it bent: from
