@@ -275,9 +275,9 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
                   "Refine each frame's estimate by articulated EM on the voxels and move a tenth of the particles onto it "
                   "(default); --no-refine: the estimate is the particles' weighted mean, as in the paper");
   track->add_flag("--limb-search,!--no-limb-search", cli->limb_search,
-                  fmt::format("Before refining, try every limb of the estimate at the limb angles of every behaviour-model cluster "
-                              "centre and of the {} heaviest particles, and keep the likeliest (default; none with --no-refine); "
-                              "--no-limb-search: refine from the weighted mean alone",
+                  fmt::format("Before articulated EM refines the estimate or a search's best starts, try every limb of the pose at the "
+                              "limb angles of every behaviour-model cluster centre (and, for the estimate, of the {} heaviest "
+                              "particles) and keep the likeliest (default); --no-limb-search: refine from the poses as they are",
                               tracking::TrackerOptions().limb_particles));
   track->add_option("--appearance", cli->appearance, "Start from this appearance model instead of learning one");
   track->add_flag("--force", cli->force, "Replace the track files in a non-empty output folder");

@@ -84,6 +84,7 @@ int Tracker::refineBestStarts(const Voxels& voxels, std::vector<Eigen::VectorXd>
   std::vector<double> likelihood(refined);
   parallelFor(refined, [&](std::size_t begin, std::size_t end) {
     for (std::size_t r = begin; r < end; ++r) {
+      if (options_.limb_search) poses[order[r]] = refiner.searchLimbs(poses[order[r]], cluster_poses_);
       poses[order[r]] = refiner.refine(poses[order[r]], &likelihood[r]);
     }
   }, 1);

@@ -75,13 +75,17 @@ struct TrackerOptions {
   // 139 → 94 mm (the refined estimate reported but not fed back: 134 and 124 mm).
   bool refine_estimate = true;
   double estimate_share = 0.1;
-  // Before the refinement (so only with refine_estimate), each limb of the weighted mean tries
-  // the limb angles of every behaviour-model cluster centre and of the limb_particles heaviest
-  // particles, and keeps the likeliest (PoseRefiner::searchLimbs); for every filter, as the
+  // Before every articulated-EM refinement — the frame's estimate (so only with refine_estimate)
+  // and a search's best starts — each limb of the pose tries the limb angles of every
+  // behaviour-model cluster centre (and, for the estimate, of the limb_particles heaviest
+  // particles) and keeps the likeliest (PoseRefiner::searchLimbs); for every filter, as the
   // baselines' searches start from the same centres. Measured (VLMM, 150 frames, seeds 1–6,
-  // average max-joint mm; none / the centres / the centres and the 16 heaviest particles):
-  // CMU 60_12 184 / 163 / 177, 94_13 276 / 238 / 234, 135_04 343 / 143 / 109 (the centres alone
-  // lost 135_04's kick at one seed in six, 325 mm; with the particles every seed gave 106–115).
+  // average max-joint mm; none / the estimate's, with the centres / with the 16 heaviest
+  // particles too / and the search's starts too, the default):
+  //   CMU 60_12   184 / 163 / 177 / 180
+  //   CMU 94_13   276 / 238 / 234 / 158
+  //   CMU 135_04  343 / 143 / 109 / 154 (102–110 but for one seed in six that lost the kick, 392;
+  //               the centres alone lost it at one seed too, 325)
   bool limb_search = true;
   int limb_particles = 16;
   double survival = 0.1;        // ρ: tempered weights keep ρ·N effective particles
