@@ -83,20 +83,31 @@ int Tracker::refineBestStarts(const Voxels& voxels, std::vector<Eigen::VectorXd>
   const PoseRefiner refiner(subject_, appearance(), voxels, options_.refine);
   std::vector<double> likelihood(refined);
   parallelFor(refined, [&](std::size_t begin, std::size_t end) {
-    for (std::size_t r = begin; r < end; ++r) {
-      if (options_.limb_search) poses[order[r]] = refiner.searchLimbs(poses[order[r]], cluster_poses_);
-      poses[order[r]] = refiner.refine(poses[order[r]], &likelihood[r]);
-    }
+    for (std::size_t r = begin; r < end; ++r) poses[order[r]] = refiner.refine(poses[order[r]], &likelihood[r]);
   }, 1);
   for (int r = 0; r < refined; ++r) {
     spdlog::debug("search: start {} (heading {:.0f}°) refined to L {:.4f} nats/voxel", r, poses[order[r]][3] * 180 / M_PI, likelihood[r]);
   }
-  std::vector<int> by_likelihood(refined);
+  rankByLikelihood(order, likelihood);
+  // The best few then search their limbs among the cluster centres and are refined again.
+  const int searched = options_.limb_search ? std::min(refined, std::max(options_.search_limb_starts, 0)) : 0;
+  likelihood.resize(searched);
+  parallelFor(searched, [&](std::size_t begin, std::size_t end) {
+    for (std::size_t r = begin; r < end; ++r)
+      poses[order[r]] = refiner.refine(refiner.searchLimbs(poses[order[r]], cluster_poses_), &likelihood[r]);
+  }, 1);
+  rankByLikelihood(order, likelihood);
+  return refined;
+}
+
+// Puts the first likelihood.size() entries of `order` in order of their likelihoods, best first
+// (ties keep their order).
+void Tracker::rankByLikelihood(std::vector<int>& order, const std::vector<double>& likelihood) {
+  std::vector<int> by_likelihood(likelihood.size());
   std::iota(by_likelihood.begin(), by_likelihood.end(), 0);
   std::stable_sort(by_likelihood.begin(), by_likelihood.end(), [&](int a, int b) { return likelihood[a] > likelihood[b]; });
-  const std::vector<int> top(order.begin(), order.begin() + refined);
-  for (int r = 0; r < refined; ++r) order[r] = top[by_likelihood[r]];
-  return refined;
+  const std::vector<int> top(order.begin(), order.begin() + static_cast<std::ptrdiff_t>(likelihood.size()));
+  for (std::size_t r = 0; r < likelihood.size(); ++r) order[r] = top[by_likelihood[r]];
 }
 
 void Tracker::search(const Voxels& voxels, const Eigen::VectorXd* tracked, FrameEstimate& out) {

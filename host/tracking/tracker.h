@@ -75,19 +75,21 @@ struct TrackerOptions {
   // 139 → 94 mm (the refined estimate reported but not fed back: 134 and 124 mm).
   bool refine_estimate = true;
   double estimate_share = 0.1;
-  // Before every articulated-EM refinement — the frame's estimate (so only with refine_estimate)
-  // and a search's best starts — each limb of the pose tries the limb angles of every
-  // behaviour-model cluster centre (and, for the estimate, of the limb_particles heaviest
-  // particles) and keeps the likeliest (PoseRefiner::searchLimbs); for every filter, as the
-  // baselines' searches start from the same centres. Measured (VLMM, 150 frames, seeds 1–6,
-  // average max-joint mm; none / the estimate's, with the centres / with the 16 heaviest
-  // particles too / and the search's starts too, the default):
-  //   CMU 60_12   184 / 163 / 177 / 180
-  //   CMU 94_13   276 / 238 / 234 / 158
-  //   CMU 135_04  343 / 143 / 109 / 154 (102–110 but for one seed in six that lost the kick, 392;
-  //               the centres alone lost it at one seed too, 325)
+  // Before the frame's estimate is refined (so only with refine_estimate), each limb of it tries
+  // the limb angles of every behaviour-model cluster centre and of the limb_particles heaviest
+  // particles and keeps the likeliest (PoseRefiner::searchLimbs); and after a search has refined
+  // its best starts, the search_limb_starts likeliest of them search their limbs among the
+  // centres and are refined again. For every filter, as the baselines' searches start from the
+  // same centres. Measured (VLMM, 150 frames, seeds 1–6, average max-joint mm; none / the
+  // estimate's, with the centres / with the 16 heaviest particles too / and every one of a
+  // search's 24 starts before its refinement / and the best 4 after it, the default):
+  //   CMU 60_12   184 / 163 / 177 / 180 / 167
+  //   CMU 94_13   276 / 238 / 234 / 158 / 142
+  //   CMU 135_04  343 / 143 / 109 / 154 / 147 (each of the last three lost the kick at one seed
+  //               in six, 325–392 mm; the other seeds 101–115)
   bool limb_search = true;
   int limb_particles = 16;
+  int search_limb_starts = 4;
   double survival = 0.1;        // ρ: tempered weights keep ρ·N effective particles
   double max_beta = 200;
   int appearance_frames = 8;    // frames collected before the appearance is learned; 0: never (the refinement then holds the lean all along, pose_refiner.h)
@@ -130,6 +132,7 @@ class Tracker {
   // Refines the first `count` of `poses` in `order` and puts them first in `order`, best
   // likelihood first; returns how many.
   int refineBestStarts(const Voxels& voxels, std::vector<Eigen::VectorXd>& poses, std::vector<int>& order, int count) const;
+  static void rankByLikelihood(std::vector<int>& order, const std::vector<double>& likelihood);
   void propagateAll();
   void evaluate(const std::vector<ColourBlob>& observed, int layer_count, FrameEstimate& out);
   void estimate(const Voxels& voxels, FrameEstimate& out);
