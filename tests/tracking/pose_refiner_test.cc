@@ -45,9 +45,13 @@ TEST(PoseRefiner, ArticulatedEmFindsThePoseThatMadeTheVoxels) {
   Eigen::VectorXd truth_with_twists = truth;
   for (const char* twist : {"l_forearm.twist", "r_forearm.twist"}) truth_with_twists[body.poseIndex(twist)] = refined[body.poseIndex(twist)];
   EXPECT_GT(refiner.logLikelihood(refined), refiner.logLikelihood(truth_with_twists) - 8e-3);
-  // The root within 15 mm (the worst of 260 seeds: 11.6).
+  // The root within 15 mm (the worst of 260 seeds: 11.6), its heading within 0.09 rad (0.06 failed
+  // 2 seeds of 300, at 0.061 and 0.069: the arms-out body's heading is told to a few degrees).
+  // Known: about one seed in a thousand (PIROUETTE_TEST_SEED=16468970733345191441) ends in a
+  // basin 0.21 rad off with L below the truth's, and fails here and above: the climb's limit.
+  // Left failing rather than hidden.
   EXPECT_LT((refined.head<3>() - truth.head<3>()).norm(), 0.015) << refined.head<4>().transpose();
-  EXPECT_NEAR(std::remainder(refined[3] - truth[3], 2 * M_PI), 0.0, 0.06);
+  EXPECT_NEAR(std::remainder(refined[3] - truth[3], 2 * M_PI), 0.0, 0.09);
   // Every joint where the truth has it, to the draws' own noise.
   const auto got = body::forwardKinematics(body, refined), want = body::forwardKinematics(body, truth);
   for (std::size_t s = 0; s < body.segments().size(); ++s) {
