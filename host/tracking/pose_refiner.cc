@@ -27,9 +27,18 @@ struct PoseRefiner::Placed {
   std::vector<double> log_weight;  // −½ ln|2πΣ_j(q)| (the weight's and the colour's shares are in colour_terms_)
 };
 
+namespace {
+// The spine: the segments from the one named "head" up to the root, head first; none without a head.
+std::vector<int> spineSegments(const body::BodyModel& body) {
+  std::vector<int> spine;
+  for (int segment = body.findSegment("head"); segment >= 0; segment = body.segments()[segment].parent) spine.push_back(segment);
+  return spine;
+}
+}  // namespace
+
 std::vector<int> leanEntries(const body::BodyModel& body) {
   std::vector<int> entries = {body.poseIndex("root.pitch"), body.poseIndex("root.roll")};
-  for (int segment = body.findSegment("head"); segment >= 0; segment = body.segments()[segment].parent) {
+  for (const int segment : spineSegments(body)) {
     for (const int dof : body.segments()[segment].dofs) entries.push_back(body::kRootDofs + dof);
   }
   return entries;
@@ -38,14 +47,14 @@ std::vector<int> leanEntries(const body::BodyModel& body) {
 std::vector<Limb> limbs(const body::BodyModel& body, const vision::AppearanceModel& appearance) {
   const auto& segments = body.segments();
   std::vector<bool> spine(segments.size(), false);
-  for (int segment = body.findSegment("head"); segment >= 0; segment = segments[segment].parent) spine[segment] = true;
+  for (const int segment : spineSegments(body)) spine[segment] = true;
   // Each segment's limb: the one its first ancestor off the spine (or itself) starts; -1 on the spine.
   std::vector<int> limb_of(segments.size(), -1);
   std::vector<Limb> out;
   for (std::size_t s = 0; s < segments.size(); ++s) {  // parents come before their children
     if (spine[s]) continue;
     const int parent = segments[s].parent;
-    if (parent < 0) continue;  // no head: no spine, no limbs
+    if (parent < 0) continue;  // the root off the spine: the body has no head, so no limbs
     if (spine[parent]) {
       limb_of[s] = static_cast<int>(out.size());
       out.emplace_back();

@@ -89,7 +89,9 @@ int Tracker::refineBestStarts(const Voxels& voxels, std::vector<Eigen::VectorXd>
     spdlog::debug("search: start {} (heading {:.0f}°) refined to L {:.4f} nats/voxel", r, poses[order[r]][3] * 180 / M_PI, likelihood[r]);
   }
   rankByLikelihood(order, likelihood);
-  // The best few then search their limbs among the cluster centres and are refined again.
+  // The best few then search their limbs among the cluster centres, are refined again and are
+  // ranked among themselves by their new likelihoods; they stay ahead of the rest, whose
+  // likelihoods are not compared with the new ones.
   const int searched = options_.limb_search ? std::min(refined, std::max(options_.search_limb_starts, 0)) : 0;
   likelihood.resize(searched);
   parallelFor(searched, [&](std::size_t begin, std::size_t end) {
