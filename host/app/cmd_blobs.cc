@@ -13,7 +13,8 @@
 //   blobs frames=… blobs=… split_merged=… lost_frames=… frames_within_3cm=… blobs_within_3cm=…
 //   ms_per_fit=… backend=…
 // With --refine every frame's given pose is also refined by articulated EM (the tracker's
-// tracking/pose_refiner.h) with the appearance: how far the likelihood's optimum lies from the
+// tracking/pose_refiner.h) with the appearance the tracker refines with (--refine-geometry,
+// tracker.h refine_layout_geometry): how far the likelihood's optimum lies from the
 // given pose, per joint and as the joints' mean offset (a bias of the appearance model shows
 // as an offset at the true poses; with the layout, --learn-frames 0, the refinement holds the
 // lean as the tracker's does); the line then ends with refine_joint_shift_mm_avg=… and
@@ -46,6 +47,7 @@
 #include "pipelines/carve/observe.h"
 #include "tracking/blob_observer.h"
 #include "tracking/pose_refiner.h"
+#include "tracking/tracker.h"
 #include "vision/draw.h"
 
 namespace pirouette::app {
@@ -65,6 +67,7 @@ struct BlobsCli {
   int coarse_iterations = tracking::ObserverOptions().coarse_iterations;
   int overlay_frame = -1;  // -1: the first fitted frame
   bool refine = false;
+  std::string refine_geometry = tracking::TrackerOptions().refine_layout_geometry ? "layout" : "learned";
   bool layout = false;  // learn without split/merge; write the geometry to OUT/layout.txt
   bool force = false;
 };
@@ -265,7 +268,9 @@ class BlobsRun {
 
   // Articulated EM from the frame's given pose: where each joint moves, and the likelihoods.
   Json refineGiven(const tracking::Voxels& voxels, const Eigen::VectorXd& given) {
-    const tracking::PoseRefiner refiner(subject_, observer_.appearance(), voxels, tracking::RefineOptions{});
+    const vision::AppearanceModel& appearance =
+        cli_.refine_geometry == "layout" ? observer_.skeletalAppearance() : observer_.appearance();
+    const tracking::PoseRefiner refiner(subject_, appearance, voxels, tracking::RefineOptions{});
     double refined_likelihood = 0;
     const Eigen::VectorXd refined = refiner.refine(given, &refined_likelihood);
     const auto from = body::forwardKinematics(subject_, given), to = body::forwardKinematics(subject_, refined);
@@ -342,6 +347,10 @@ void addBlobsCommand(CLI::App& app, const GlobalOptions& global) {
   blobs->add_option("--voxel", cli->voxel, "Visual hull voxel size (m)")->check(CLI::Range(0.002, 0.5))->capture_default_str();
   blobs->add_option("--foreground", cli->foreground, "auto | silhouettes | background")->capture_default_str();
   blobs->add_flag("--refine", cli->refine, "Also refine every given pose by articulated EM and report how far the joints move");
+  blobs->add_option("--refine-geometry", cli->refine_geometry,
+                    "--refine places layout (the body file's geometry with the learned colours, as track does) or learned blobs")
+      ->check(CLI::IsMember({"layout", "learned"}))
+      ->capture_default_str();
   blobs->add_flag("--layout", cli->layout,
                   "Learn the appearance without split/merge and write its geometry as a body file's blob lines, OUT/layout.txt");
   blobs->add_flag("--force", cli->force, "Write into a non-empty output folder");

@@ -47,6 +47,7 @@ struct TrackCli {
   int search_refine = tracking::TrackerOptions().refine_starts;
   bool refine = tracking::TrackerOptions().refine_estimate;
   bool limb_search = tracking::TrackerOptions().limb_search;
+  std::string refine_geometry = tracking::TrackerOptions().refine_layout_geometry ? "layout" : "learned";
   bool force = false;
   // --live
   std::vector<std::string> live;
@@ -81,6 +82,7 @@ TrackSessionOptions sessionOptions(const GlobalOptions& global, const TrackCli& 
   options.tracker.refine_starts = cli.search_refine;
   options.tracker.refine_estimate = cli.refine;
   options.tracker.limb_search = cli.limb_search;
+  options.tracker.refine_layout_geometry = cli.refine_geometry == "layout";
   options.tracker.seed = global.seed;
   return options;
 }
@@ -279,6 +281,11 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
                               "limb angles of every behaviour-model cluster centre (and, for the estimate, of the {} heaviest "
                               "particles) and keep the likeliest (default); --no-limb-search: refine from the poses as they are",
                               tracking::TrackerOptions().limb_particles));
+  track->add_option("--refine-geometry", cli->refine_geometry,
+                    "Blob geometry the refinement and the limb search place: layout (the body file's offsets, sizes and weights "
+                    "with the learned colours) or learned (the appearance as blob EM fits it)")
+      ->check(CLI::IsMember({"layout", "learned"}))
+      ->capture_default_str();
   track->add_option("--appearance", cli->appearance, "Start from this appearance model instead of learning one");
   track->add_flag("--force", cli->force, "Replace the track files in a non-empty output folder");
   track->add_option("--live", cli->live, "Track these sources as they come, one per camera of --calib: /dev/videoN or an index, a video, an image folder")

@@ -51,7 +51,7 @@ std::string toString(Presence presence) {
 
 BlobObserver::BlobObserver(const body::BodyModel& subject, vision::AppearanceModel appearance, blob_em::BlobFitter& fitter,
                            ObserverOptions options)
-    : subject_(subject), appearance_(std::move(appearance)), fitter_(fitter), options_(options) {
+    : subject_(subject), appearance_(std::move(appearance)), skeletal_appearance_(appearance_), fitter_(fitter), options_(options) {
   if (options_.em_iterations < 1 || options_.learn_iterations < 1) throw Error("blob EM needs at least one iteration");
   if (options_.fit_block < 1) throw Error(fmt::format("blob EM on blocks of {} voxels (at least 1)", options_.fit_block));
   if (options_.starts_stride < 1 || options_.coarse_stride < 1 || options_.coarse_iterations < 0)
@@ -362,6 +362,11 @@ int BlobObserver::learnAppearance(const std::vector<Voxels>& frames, const std::
     }
     if (fits.empty()) throw Error("appearance learning: no frame holds a body");
     const int changes = appearance_.learn(subject_, segment_frames, fits, split_merge);
+    // Splits and merges follow the fits' colours alone, so both models make the same ones.
+    vision::SplitMergeOptions layout_geometry = split_merge;
+    layout_geometry.keep_layout_geometry = true;
+    skeletal_appearance_.learn(subject_, segment_frames, fits, layout_geometry);
+    if (skeletal_appearance_.size() != appearance_.size()) throw Error("appearance learning: the skeletal appearance fell out of step");
     total += changes;
     spdlog::info("appearance: round {}: {} blobs, {} split or merged", round + 1, appearance_.size(), changes);
     if (changes == 0) break;

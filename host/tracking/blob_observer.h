@@ -184,10 +184,20 @@ class BlobObserver {
   // Learns the appearance from frames whose poses are known, in rounds of fit → learn until the
   // split/merge settles (one round when nothing splits: with split_merge.split false, the
   // layout's blobs measured). Returns the number of blobs split or merged in all.
+  // From the same fits it learns the skeletal appearance (below).
   int learnAppearance(const std::vector<Voxels>& frames, const std::vector<Eigen::VectorXd>& poses,
                       const vision::SplitMergeOptions& split_merge = {});
 
+  // The blobs G is fitted from and compared with (particle_kl): what blob EM finds on the
+  // voxels, geometry included.
   const vision::AppearanceModel& appearance() const { return appearance_; }
+  // The same blobs with the layout's geometry: learned colours (and splits) on the offsets,
+  // sizes and weights the body file measured at true poses (SplitMergeOptions::
+  // keep_layout_geometry). The learning poses are the tracker's, a few degrees off, and a
+  // learned geometry keeps their error; the layout's was measured at true poses, if on other
+  // takes (tracker.h, refine_layout_geometry, has what each costs). Until learning, and for a
+  // loaded appearance, the appearance itself.
+  const vision::AppearanceModel& skeletalAppearance() const { return skeletal_appearance_; }
   const ObserverOptions& options() const { return options_; }
 
  private:
@@ -240,6 +250,7 @@ class BlobObserver {
 
   const body::BodyModel& subject_;
   vision::AppearanceModel appearance_;
+  vision::AppearanceModel skeletal_appearance_;  // learned in step with appearance_: one blob for each of its blobs
   blob_em::BlobFitter& fitter_;
   ObserverOptions options_;
   blob_em::FitOptions fit_options_;

@@ -80,7 +80,7 @@ Tracker::Tracker(body::BodyModel subject, const motion::MotionModel& model, visi
 int Tracker::refineBestStarts(const Voxels& voxels, std::vector<Eigen::VectorXd>& poses, std::vector<int>& order, int count) const {
   const int refined = options_.refine.rounds > 0 ? std::min<int>(count, static_cast<int>(poses.size())) : 0;
   if (refined == 0) return 0;
-  const PoseRefiner refiner(subject_, appearance(), voxels, options_.refine);
+  const PoseRefiner refiner(subject_, refinementAppearance(), voxels, options_.refine);
   std::vector<double> likelihood(refined);
   parallelFor(refined, [&](std::size_t begin, std::size_t end) {
     for (std::size_t r = begin; r < end; ++r) poses[order[r]] = refiner.refine(poses[order[r]], &likelihood[r]);
@@ -251,7 +251,7 @@ void Tracker::estimate(const Voxels& voxels, FrameEstimate& out) {
   }
   mean[3] = std::atan2(yaw_sin, yaw_cos);
   if (options_.refine_estimate) {
-    const PoseRefiner refiner(subject_, appearance(), voxels, options_.refine);
+    const PoseRefiner refiner(subject_, refinementAppearance(), voxels, options_.refine);
     if (options_.limb_search) mean = refiner.searchLimbs(mean, limbCandidates());
     mean = refiner.refine(mean);
   }

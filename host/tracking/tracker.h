@@ -90,6 +90,22 @@ struct TrackerOptions {
   bool limb_search = true;
   int limb_particles = 16;
   int search_limb_starts = 4;
+  // Every refinement and limb search (the estimate's and the search's) places the skeletal
+  // appearance — the learned colours on the body file's geometry (BlobObserver::
+  // skeletalAppearance) — instead of the learned one, whose geometry keeps the learning poses'
+  // error. Neither optimum is the truth. At the true poses of CMU 94_13 (frames 40–59), the
+  // refinement turns the shoulder line 15–27° with the run's learned appearance (to where the
+  // tracked pose has it), 17–28° with the skeletal one learned at the true poses, within 5° with
+  // the appearance learned at the true poses; the studio's test phrase (0:10) moves 17.5 mm
+  // with the skeletal, 2.0 with the learned, both learned at the true poses. Tracking from the
+  // tracker's own poses, the skeletal one does better where the learned one lost a limb; it is
+  // an empirical choice. false: the learned one, as G's blobs.
+  // Measured (VLMM, 150 frames, seeds 1–6, average max-joint mm; learned / skeletal):
+  //   CMU 60_12   167 / 167
+  //   CMU 94_13   142 / 72 (every seed lost the left forearm at frames ~96–114 with the learned one)
+  //   CMU 135_04  147 / 187 (the kick lost at 1 / 2 seeds of six; the other seeds 106–111 / 107–142)
+  //   test phrase 0:150 (seeds 1–3) 81.0 / 68.0; the whole phrase 89.8 / 81.6
+  bool refine_layout_geometry = true;
   double survival = 0.1;        // ρ: tempered weights keep ρ·N effective particles
   double max_beta = 200;
   int appearance_frames = 8;    // frames collected before the appearance is learned; 0: never (the refinement then holds the lean all along, pose_refiner.h)
@@ -122,6 +138,10 @@ class Tracker {
   FrameEstimate step(const Voxels& voxels);
 
   const vision::AppearanceModel& appearance() const { return observer_.appearance(); }
+  // The appearance refinements place (refine_layout_geometry).
+  const vision::AppearanceModel& refinementAppearance() const {
+    return options_.refine_layout_geometry ? observer_.skeletalAppearance() : observer_.appearance();
+  }
   const body::BodyModel& subject() const { return subject_; }
 
  private:

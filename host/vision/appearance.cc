@@ -85,13 +85,15 @@ BlobEvidence gatherEvidence(const body::BodyModel& body, const AppearanceBlob& b
   return e;
 }
 
-void adopt(AppearanceBlob& blob, const BlobEvidence& e) {
-  blob.offset = e.offset;
-  blob.across = e.across;
-  blob.sigma = e.variance.cwiseSqrt();
+void adopt(AppearanceBlob& blob, const BlobEvidence& e, bool geometry) {
+  if (geometry) {
+    blob.offset = e.offset;
+    blob.across = e.across;
+    blob.sigma = e.variance.cwiseSqrt();
+    blob.weight = e.weight;
+  }
   blob.colour_mean = e.colour_mean;
   blob.colour_cov = usableColourCovariance(e.colour_second - e.colour_mean * e.colour_mean.transpose());
-  blob.weight = e.weight;
 }
 
 // The two halves of a blob whose colour changes along its bone.
@@ -214,7 +216,7 @@ int AppearanceModel::learn(const body::BodyModel& body, const std::vector<std::v
       next.push_back(blob);
       continue;
     }
-    adopt(blob, e);
+    adopt(blob, e, !options.keep_layout_geometry || blob.from_split);
     const double step = 2 * kStepPerSlope * e.colour_slope.norm();
     if (options.split && e.correlation > options.split_correlation && step > options.min_colour_step) {
       const auto [near, far] = split(blob, e, body.segments()[blob.segment].bone.norm());

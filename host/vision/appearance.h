@@ -48,6 +48,10 @@ struct SplitMergeOptions {
   double min_colour_step = 0.1;    // … and the colour step between the halves is at least this (RGB)
   double merge_distance = 1.0;     // merge split blobs whose colours are < this many σ apart
   double min_count = 30;           // voxels a fit needs to count (average per frame)
+  // true: the layout's blobs keep their offsets, sizes and weights and learn only their colours;
+  // blobs made by splits (whose geometry the layout does not know) learn everything. The
+  // tracker refines its poses with such a model (tracker.h, refine_layout_geometry).
+  bool keep_layout_geometry = false;
 };
 
 class AppearanceModel {

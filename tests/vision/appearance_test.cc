@@ -135,6 +135,48 @@ TEST(Appearance, LearnsWhereBlobsSitAcrossTheBone) {
   for (std::size_t i = 0; i < placed.size(); ++i) EXPECT_LT((placed[i].shape.mean - expected[i].shape.mean).norm(), 1e-9) << i;
 }
 
+// SplitMergeOptions::keep_layout_geometry: the same shifted fits move no blob, and the colours
+// are still learned.
+TEST(Appearance, KeepingTheLayoutGeometryLearnsOnlyTheColours) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const AppearanceModel layout = AppearanceModel::fromLayout(body());
+  const Eigen::Vector3d shift_local(0.02, 0.03, -0.02);  // m, in each blob's bone frame
+  const Eigen::Vector3d colour(0.7, 0.2, 0.1);
+  std::vector<std::vector<body::SegmentFrame>> frames;
+  std::vector<std::vector<ColourBlob>> fits;
+  for (int f = 0; f < 4; ++f) {
+    frames.push_back(body::forwardKinematics(body(), randomPose(rng)));
+    std::vector<ColourBlob> fit = layout.place(frames.back());
+    for (std::size_t i = 0; i < fit.size(); ++i) {
+      const int segment = layout.blobs()[i].segment;
+      fit[i].shape.mean += frames.back()[segment].rotation * boneFrame(body().segments()[segment]) * shift_local;
+      fit[i].shape.cov *= 1.5;
+      fit[i].weight = 1.0 / static_cast<double>(fit.size());
+      fit[i].count = 100;
+      fit[i].colour_mean = colour;
+      fit[i].colour_cov = Eigen::Matrix3d::Identity() * 1e-3;
+    }
+    fits.push_back(fit);
+  }
+  SplitMergeOptions keep;
+  keep.keep_layout_geometry = true;
+  AppearanceModel kept = layout, learned = layout;
+  ASSERT_EQ(kept.learn(body(), frames, fits, keep), 0);
+  ASSERT_EQ(learned.learn(body(), frames, fits), 0);
+  ASSERT_EQ(kept.size(), layout.size());
+  const auto test_frames = body::forwardKinematics(body(), randomPose(rng));
+  const auto expected = layout.place(test_frames), placed = kept.place(test_frames), moved = learned.place(test_frames);
+  for (std::size_t i = 0; i < placed.size(); ++i) {
+    EXPECT_LT((placed[i].shape.mean - expected[i].shape.mean).norm(), 1e-9) << i;
+    EXPECT_LT((placed[i].shape.cov - expected[i].shape.cov).norm(), 1e-9) << i;
+    EXPECT_NEAR(placed[i].weight, expected[i].weight, 1e-12) << i;
+    EXPECT_GT((moved[i].shape.mean - expected[i].shape.mean).norm(), 0.03) << i;  // the fits did say move
+    EXPECT_LT((kept.blobs()[i].colour_mean - colour).norm(), 1e-9) << i;
+  }
+  EXPECT_TRUE(kept.learned());
+}
+
 // The studio's subject: an upper arm half sleeve (blue) half skin; everything else plain. Fits
 // of every model blob in six random poses.
 const Eigen::Vector3d kSleeveBlue(0.12, 0.30, 0.80), kSkin(0.86, 0.63, 0.52);
@@ -216,6 +258,46 @@ TEST(Appearance, WithoutSplitsTheBlobsKeepTheirNumber) {
     EXPECT_NEAR(model.blobs()[i].offset, before[i].offset, 0.1) << i;
   }
   EXPECT_TRUE(model.learned());
+}
+
+// The layout knows no geometry for the halves of a split: with keep_layout_geometry they
+// learn theirs (the sleeve's halves move to where their fits are), the other blobs keep the
+// layout's, and the model splits as the default one does.
+TEST(Appearance, KeepingTheLayoutGeometrySplitsAndLearnsTheHalves) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const AppearanceModel layout = AppearanceModel::fromLayout(body());
+  SleeveFits sleeve = sleeveFits(layout, rng);
+  SplitMergeOptions keep;
+  keep.keep_layout_geometry = true;
+  AppearanceModel kept = layout, learned = layout;
+  ASSERT_EQ(kept.learn(body(), sleeve.frames, sleeve.fits, keep), 1);
+  ASSERT_EQ(learned.learn(body(), sleeve.frames, sleeve.fits), 1);
+  ASSERT_EQ(kept.size(), learned.size());
+  // Second round: fits drawn from the learned model, every blob 3 cm along e₂.
+  std::vector<std::vector<ColourBlob>> fits;
+  for (const auto& frames : sleeve.frames) {
+    std::vector<ColourBlob> fit = learned.place(frames);
+    for (std::size_t i = 0; i < fit.size(); ++i) {
+      const int segment = learned.blobs()[i].segment;
+      fit[i].shape.mean += frames[segment].rotation * boneFrame(body().segments()[segment]) * Eigen::Vector3d(0, 0.03, 0);
+      fit[i].count = 100;
+      fit[i].cross_cov.setZero();
+      fit[i].colour_cov = Eigen::Matrix3d::Identity() * 1e-3;
+    }
+    fits.push_back(fit);
+  }
+  ASSERT_EQ(kept.learn(body(), sleeve.frames, fits, keep), 0);
+  std::size_t from = 0;  // the layout blob that kept blob i came from (the two halves: the same)
+  for (std::size_t i = 0; i < kept.size(); ++i) {
+    const AppearanceBlob& b = kept.blobs()[i];
+    EXPECT_EQ(b.segment, learned.blobs()[i].segment) << i;
+    EXPECT_EQ(b.from_split, b.segment == sleeve.arm) << i;
+    const double expected = b.from_split ? learned.blobs()[i].across.x() + 0.03 : layout.blobs()[from].across.x();
+    EXPECT_NEAR(b.across.x(), expected, 1e-9) << i;
+    if (!b.from_split || kept.blobs()[i - 1].from_split) ++from;  // past a plain blob, or the second half
+  }
+  EXPECT_EQ(from, layout.size());
 }
 
 TEST(Appearance, SplitBlobsOfOneColourMergeBack) {
