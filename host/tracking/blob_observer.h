@@ -80,14 +80,15 @@ struct ObserverOptions {
   // D_KL(F_h‖G_h) of the chosen start above which every start was wrong: EM had to pull the
   // blobs too far. Measured on the studio's test phrase: 0.47–0.78 from the previous frame's true
   // pose, 3.8–5.1 from that pose turned around in place (a wrong start the gain cannot see).
-  // 2 and not higher, though on the CMU takes (VLMM, 150 frames, seeds 1–3) every frame flagged
-  // at 2 had 2.0–3.0 but one (3.04), each a ~0.7 s search: at 3, 94_13 ran at 26.5–31.1 fps
-  // instead of 19.7–27.5 (284, 293, 269 mm against 271, 284, 265) and 135_04 at 27.3–28.2
-  // instead of 21.7–24.5 (311, 455, 423 against 426, 455, 428), but the whole test phrase
-  // (671 frames, seeds 1–6) gave 106.1, 103.3, 199.2, 103.4, 99.6, 107.8 mm against 95.2, 93.6,
-  // 123.6, 95.5, 105.2, 97.2 at 2 (2.5: 106.1, 93.6, 123.6, 127.6, 99.6, 107.8): those searches
-  // catch real failures there.
-  double max_divergence = 2.0;
+  // 2.5: each flag is a ~0.7 s search, and with refinements on the skeletal appearance
+  // (tracker.h, refine_layout_geometry) the test phrase's first 150 frames flagged 1–3 frames
+  // a run at 2 (seeds 1–6: 69.4 mm average max-joint at 23.8–34 fps), none but one at 2.5
+  // (69.5 mm at 32.8–39.7 fps); the whole phrase (671 frames) gave 82.2 mm on average at 2 and
+  // 82.8 at 2.5 but 89.5 at 3 (88.1, 81.7, 98.5, 82.4, 89.7, 96.7: some searches there catch
+  // real failures); CMU 135_04 186.5 at 2, 174.2 at 2.5, 140.1 at 3 (60_12 and 94_13 flagged
+  // nothing). (With the learned appearance in the refinements, an older tracker: 2 was kept,
+  // as 2.5 and 3 raised the whole phrase's error at some seeds by up to 30 and 100 mm.)
+  double max_divergence = 2.5;
   int min_voxels = 100;          // fewer: nothing to track (lost)
   // More hull than this is no body (a person is ~0.07 m³, ~0.15 with the ghosts of 4 cameras):
   // the lights went out or the background changed, and the frame is lost.
