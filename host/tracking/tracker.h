@@ -100,7 +100,8 @@ struct TrackerOptions {
   // with the skeletal, 2.0 with the learned, both learned at the true poses. Tracking from the
   // tracker's own poses, the skeletal one does better where the learned one lost a limb; it is
   // an empirical choice. false: the learned one, as G's blobs.
-  // Measured (VLMM, 150 frames, seeds 1–6, average max-joint mm; learned / skeletal):
+  // Measured (VLMM, 150 frames, seeds 1–6, average max-joint mm, the failure test's D_KL
+  // threshold at 2; learned / skeletal; ObserverOptions::max_divergence has them at 2.5):
   //   CMU 60_12   167 / 167
   //   CMU 94_13   142 / 72 (every seed lost the left forearm at frames ~96–114 with the learned one)
   //   CMU 135_04  147 / 187 (the kick lost at 1 / 2 seeds of six; the other seeds 106–111 / 107–142)
