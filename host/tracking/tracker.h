@@ -95,7 +95,7 @@ struct TrackerOptions {
   // skeletalAppearance) — instead of the learned one, whose geometry keeps the learning poses'
   // error. Neither optimum is the truth. At the true poses of CMU 94_13 (frames 40–59), the
   // refinement turns the shoulder line 15–27° with the run's learned appearance (to where the
-  // tracked pose has it), 17–28° with the skeletal one learned at the true poses, within 5° with
+  // tracked pose has it), 8–29° with the skeletal one learned at the true poses, within 5° with
   // the appearance learned at the true poses; the studio's test phrase (0:10) moves 17.5 mm
   // with the skeletal, 2.0 with the learned, both learned at the true poses. Tracking from the
   // tracker's own poses, the skeletal one does better where the learned one lost a limb; it is

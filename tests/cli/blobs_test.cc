@@ -125,8 +125,8 @@ TEST_F(CliBlobs, FitsOnTheVoxelSummaryStayNearTheTruePose) {
 // --refine: articulated EM from each given pose. At the true poses, with the appearance learned
 // there, the likelihood's optimum is the truth: measured, the joints move 3 mm on average (0 on
 // most frames, up to 9 mm), with no offset. Given the true poses 4 cm too low, it finds the 4 cm
-// (measured 37–44 mm up). The learned blobs (--refine-geometry learned): the skeletal ones that
-// track refines with, the learned colours on the layout's geometry, moved the joints 18.3 mm.
+// (measured 37–44 mm up). Hence --refine-geometry learned: with the skeletal appearance that
+// track refines with (the learned colours on the layout's geometry) the joints moved 18.3 mm.
 // (With the body model's layout instead, --learn-frames 0, the joints moved 42 mm from the truth
 // and the body sank 25 mm, measured with the lean free: the grey layout's bias that the tracker's
 // first search inherits. The refinement now holds the lean with the layout, pose_refiner.h.)
