@@ -3,6 +3,7 @@
 // to the end would, with the same choice.
 #include "tracking/blob_observer.h"
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 
@@ -267,6 +268,42 @@ TEST(BlobObserver, ABlobWithTooFewCoarseVoxelsKeepsItsStart) {
   EXPECT_LT((expected.shape.cov - placed[outer].shape.cov).norm(), 1e-6 * placed[outer].shape.cov.norm());
   EXPECT_LT((actual.shape.cov - placed[outer].shape.cov).norm(), 1e-6 * placed[outer].shape.cov.norm());
   EXPECT_LT((actual.shape.mean - placed[outer].shape.mean).norm(), 1e-6);
+}
+
+// The skeletal appearance (skeletalAppearance): learned from the same fits as the appearance, it
+// has the appearance's blobs and colours on the layout's geometry. The learning pose is the truth
+// turned by 0.2 rad, as a tracker's first poses are off: the learned geometry takes the error
+// (its blobs move off the layout's), the skeletal one does not.
+TEST(BlobObserver, TheSkeletalAppearanceHasTheLearnedColoursOnTheLayoutsGeometry) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const Scene scene = randomScene(rng, 6000);
+  Eigen::VectorXd learning_pose = scene.truth;
+  learning_pose[3] += 0.2;
+  blob_em::BlobFitterCpu fitter;
+  BlobObserver observer(scene.body, scene.appearance, fitter, ObserverOptions{});
+  EXPECT_FALSE(observer.skeletalAppearance().learned());
+  observer.learnAppearance({scene.voxels}, {learning_pose});
+  const vision::AppearanceModel& learned = observer.appearance();
+  const vision::AppearanceModel& skeletal = observer.skeletalAppearance();
+  const vision::AppearanceModel& layout = scene.appearance;
+  ASSERT_EQ(learned.size(), layout.size()) << "uniformly random colours split no blob";
+  ASSERT_EQ(skeletal.size(), learned.size());
+  EXPECT_TRUE(skeletal.learned());
+  double moved = 0;  // m, the learned blobs' largest move off the layout's place on the bone
+  for (std::size_t i = 0; i < layout.size(); ++i) {
+    const vision::AppearanceBlob &s = skeletal.blobs()[i], &l = learned.blobs()[i], &b = layout.blobs()[i];
+    EXPECT_EQ(s.segment, b.segment) << i;
+    EXPECT_EQ(s.offset, b.offset) << i;
+    EXPECT_EQ((s.across - b.across).norm(), 0.0) << i;
+    EXPECT_EQ((s.sigma - b.sigma).norm(), 0.0) << i;
+    EXPECT_NEAR(s.weight, b.weight, 1e-12) << i;
+    EXPECT_LT((s.colour_mean - l.colour_mean).norm(), 1e-12) << i;
+    EXPECT_LT((s.colour_cov - l.colour_cov).norm(), 1e-12) << i;
+    const double length = scene.body.segments()[b.segment].bone.norm();
+    moved = std::max(moved, std::abs(l.offset - b.offset) * length + (l.across - b.across).norm());
+  }
+  EXPECT_GT(moved, 0.05);  // measured 0.096–0.111
 }
 
 }  // namespace
