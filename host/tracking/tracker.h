@@ -11,7 +11,8 @@
 //      forward kinematics, D_KL(F‖G) for all of them in one batch (particle_kl), tempered
 //      weights (resample.h), the estimate, systematic resampling;
 //   4. appearance: during the first frames the blob fits at the estimated poses are kept; then
-//      the appearance model learns colours and splits/merges its blobs (appearance.h).
+//      the appearance model learns colours and splits/merges its blobs (appearance.h), and the
+//      skeletal appearance the refinements place with it (refine_layout_geometry).
 //
 // Which fit becomes G, and the failure test: blob_observer.h.
 //
@@ -96,8 +97,8 @@ struct TrackerOptions {
   // error. Neither optimum is the truth. At the true poses of CMU 94_13 (frames 40–59), the
   // refinement turns the shoulder line 15–27° with the run's learned appearance (to where the
   // tracked pose has it), 8–29° with the skeletal one learned at the true poses, within 5° with
-  // the appearance learned at the true poses; the studio's test phrase (0:10) moves 17.5 mm
-  // with the skeletal, 2.0 with the learned, both learned at the true poses. Tracking from the
+  // the appearance learned at the true poses; on the studio's test phrase (0:10) the joints move
+  // 17.5 mm with the skeletal, 2.0 with the learned, both learned at the true poses. Tracking from the
   // tracker's own poses, the skeletal one does better where the learned one lost a limb; it is
   // an empirical choice. false: the learned one, as G's blobs.
   // Measured (VLMM, 150 frames, seeds 1–6, average max-joint mm, the failure test's D_KL

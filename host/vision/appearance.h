@@ -17,6 +17,8 @@
 // the squared correlation of colour with that position — 0 for a plain segment, 2/π ≈ 0.64 for a
 // blob one colour on one side of its middle and another on the other. Two blobs made by splits merge back when their colours cannot be told apart.
 // The blobs of the body file's layout describe shape, so they never merge with each other.
+// With SplitMergeOptions::keep_layout_geometry a model learns only colours on the layout's blobs
+// (the tracker's skeletal appearance, tracking/blob_observer.h).
 #include <filesystem>
 #include <span>
 #include <string>
