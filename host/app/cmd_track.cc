@@ -44,6 +44,7 @@ struct TrackCli {
   int search_keep = tracking::ObserverOptions().search_keep;
   int search_prune_after = tracking::ObserverOptions().search_prune_after;
   int search_stride = tracking::ObserverOptions().search_stride;
+  int search_starts_stride = tracking::ObserverOptions().search_starts_stride;
   int search_refine = tracking::TrackerOptions().refine_starts;
   bool refine = tracking::TrackerOptions().refine_estimate;
   bool limb_search = tracking::TrackerOptions().limb_search;
@@ -79,6 +80,7 @@ TrackSessionOptions sessionOptions(const GlobalOptions& global, const TrackCli& 
   options.tracker.observation.search_keep = cli.search_keep;
   options.tracker.observation.search_prune_after = cli.search_prune_after;
   options.tracker.observation.search_stride = cli.search_stride;
+  options.tracker.observation.search_starts_stride = cli.search_starts_stride;
   options.tracker.refine_starts = cli.search_refine;
   options.tracker.refine_estimate = cli.refine;
   options.tracker.limb_search = cli.limb_search;
@@ -267,6 +269,11 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
       ->check(CLI::PositiveNumber)
       ->capture_default_str();
   track->add_option("--search-stride", cli->search_stride, "Searches: fit every start on every K-th voxel (weight K), then the best on every voxel")
+      ->check(CLI::Range(1, 16))
+      ->capture_default_str();
+  track->add_option("--search-starts-stride", cli->search_starts_stride,
+                    "Searches on frames lost while tracking: the --search-prune-after iterations that rank the starts fit every K-th of "
+                    "the search's voxels (weight K; 1: the search's voxels)")
       ->check(CLI::Range(1, 16))
       ->capture_default_str();
   track->add_option("--search-refine", cli->search_refine, "Searches: refine the best K starts by articulated EM; the best refined leads (0: none, and a lost frame's tracked pose does not compete)")

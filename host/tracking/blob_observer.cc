@@ -97,7 +97,8 @@ Presence BlobObserver::load(const Voxels& voxels) {
   if (options_.fit_block > 1) summary_ = detailedVoxels(voxels, options_.fit_block);  // else kFrame reads full_
   if (options_.starts_stride > 1) starts_ = everyKthVoxel(detailed(Detail::kFrame).voxels, options_.starts_stride);
   if (options_.coarse_stride > 1) coarse_ = everyKthVoxel(detailed(Detail::kFrame).voxels, options_.coarse_stride);
-  search_built_ = false;  // kSearch reads full_ with search_stride 1, else search_, built when first asked for
+  // kSearch reads full_ with search_stride 1, else search_; both it and search_starts_ are built when first asked for.
+  search_built_ = search_starts_built_ = false;
   loaded_ = true;
   return Presence::kBody;
 }
@@ -123,7 +124,7 @@ BlobObserver::Detailed BlobObserver::everyKthVoxel(const VoxelSummary& voxels, i
 }
 
 const BlobObserver::Detailed& BlobObserver::detailed(Detail detail) {
-  if (detail == Detail::kSearch) {
+  if (detail == Detail::kSearch || detail == Detail::kRecovery) {
     if (options_.search_stride == 1) return full_;
     if (!search_built_) {  // a search's fits end on these voxels: its failure test needs their one-Gaussian L/N
       search_ = everyKthVoxel(full_.voxels, options_.search_stride);
@@ -133,6 +134,14 @@ const BlobObserver::Detailed& BlobObserver::detailed(Detail detail) {
     return search_;
   }
   return detail == Detail::kFull || options_.fit_block == 1 ? full_ : summary_;
+}
+
+const BlobObserver::Detailed& BlobObserver::searchStarts() {
+  if (!search_starts_built_) {
+    search_starts_ = everyKthVoxel(detailed(Detail::kSearch).voxels, options_.search_starts_stride);
+    search_starts_built_ = true;
+  }
+  return search_starts_;
 }
 
 void BlobObserver::sizeFitter(std::uint32_t hypotheses, std::size_t voxels) {
@@ -318,6 +327,8 @@ BlobFit BlobObserver::fit(const std::vector<Eigen::VectorXd>& poses, std::vector
       schedule.levels.push_back({level.end, voxels, level.stride});
     }
   } else {
+    const bool coarse_starts = pruned && detail == Detail::kRecovery && options_.search_starts_stride > 1;
+    if (coarse_starts) schedule.levels.push_back({schedule.prune_after, &searchStarts(), static_cast<std::uint32_t>(options_.search_starts_stride)});
     schedule.levels.push_back({iterations, &fine, 1});
   }
   sizeFitter(hypotheses, fine.voxels.size());

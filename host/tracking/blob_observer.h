@@ -75,6 +75,14 @@ struct ObserverOptions {
   // layout and 8 starts, 2 was worse on CMU: 142, 672 and 496 mm on average against 137, 554
   // and 466.)
   int search_stride = 2;
+  // A recovery's (Detail::kRecovery) first search_prune_after iterations, which only rank its
+  // starts for pruning, run on every search_starts_stride-th of its voxels (each standing for
+  // that many); 1: on its voxels. Not the first frame's search: the appearance is learned at
+  // the poses it leads to. There, ranking on every 4th (every 8th voxel) led CMU 60_12's frame 0
+  // with a pose 174 mm off (max joint) instead of 73, and every 2nd with one 175 mm off; 60_12
+  // then averaged 192.3 mm over 150 frames (seeds 1–6) against 166.9. A recovery's fits took
+  // 545–626 → 232 ms on CMU 135_04 (its refinements another ~200).
+  int search_starts_stride = 4;
   double outlier_weight = 0.05;  // the visual hull's ghost volume, for blob EM
   double lost_gain = 0.25;       // nats per voxel over one Gaussian; below: lost
   // D_KL(F_h‖G_h) of the chosen start above which every start was wrong: EM had to pull the
@@ -149,8 +157,10 @@ std::vector<StrideLevel> frameFitLevels(const ObserverOptions& options, std::uin
 // with searches on every voxel: studio phrase 137, 143 / 177, 257 (seeds 1, 2); CMU 60_12
 // 195 / 221, 94_13 462 / 452, 135_04 238 / 228 (seed 1). Single runs of the VLMM tracker swing
 // by 100 mm and more with any change, but the studio's phrase got worse at both seeds.
-// kSearch, every search_stride-th voxel (every other voxel by default), for the many starts of a search.
-enum class Detail { kFrame, kFull, kSearch };
+// kSearch, every search_stride-th voxel (every other voxel by default), for the many starts of a search;
+// kRecovery, the same for a search on a frame lost while tracking, whose starts are ranked for
+// pruning on fewer voxels (ObserverOptions::search_starts_stride).
+enum class Detail { kFrame, kFull, kSearch, kRecovery };
 
 // Whether a frame's hull can hold a body at all.
 enum class Presence { kBody, kTooFewVoxels, kTooMuchHull, kCameraDark };
@@ -213,6 +223,7 @@ class BlobObserver {
   // one-Gaussian L/N (`single` stays 0: only the voxels a fit ends on need it).
   Detailed everyKthVoxel(const VoxelSummary& voxels, int k) const;
   const Detailed& detailed(Detail detail);  // builds search_ on the frame's first search
+  const Detailed& searchStarts();  // the search's pruning voxels, built on the frame's first search
   // The iterations of one fit: which starts go how far, on which voxels.
   struct Schedule {
     // The iterations before `end` (from the level before's end) fit these voxels, each standing for
@@ -261,8 +272,8 @@ class BlobObserver {
   // The search's (search_stride > 1), taken from full_ (the voxels in their order) on the frame's
   // first search: most frames never search, and a copy of every other voxel and its
   // one-Gaussian fit on every frame would be wasted.
-  Detailed search_;
-  bool search_built_ = false;
+  Detailed search_, search_starts_;  // search_starts_: every search_starts_stride-th of search_'s voxels
+  bool search_built_ = false, search_starts_built_ = false;
   const Detailed* written_ = nullptr;  // which of them is in the fitter's buffer
 };
 

@@ -131,7 +131,9 @@ void Tracker::search(const Voxels& voxels, const Eigen::VectorXd* tracked, Frame
     }
   }
   std::vector<double> scores;
-  BlobFit best = observer_.fit(poses, &scores, Detail::kSearch);
+  // A frame lost while tracking ranks the starts on fewer voxels (ObserverOptions::
+  // search_starts_stride); the first frame's search, whose lead the appearance is learned at, does not.
+  BlobFit best = observer_.fit(poses, &scores, tracked != nullptr ? Detail::kRecovery : Detail::kSearch);
   std::vector<int> order(poses.size());
   std::iota(order.begin(), order.end(), 0);
   std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return scores[a] > scores[b]; });

@@ -157,6 +157,43 @@ TEST(BlobObserver, ASearchOnEveryKthVoxelChoosesAsTheWholeSearchDoes) {
   EXPECT_EQ(strided_fitter.voxelCount(), 8000u);
 }
 
+// A recovery (a search on a frame lost while tracking) ranks its starts for pruning on every
+// search_starts_stride-th of the search's voxels, then fits the kept ones on the search's own:
+// the same start chosen as by the search, the chosen fit on the search's voxels, its blobs
+// within 8 cm of the search's (see above), and not the search's fit to the bit (its first
+// iterations saw other voxels).
+TEST(BlobObserver, ARecoveryRanksItsStartsOnFewerVoxelsAndChoosesAsTheSearchDoes) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const Scene scene = randomScene(rng, 8000);
+  const std::vector<Eigen::VectorXd> starts = threeStarts(scene, 1.5, 0.02, 0.8);
+  ObserverOptions options;
+  options.search_stride = 2;
+  options.search_starts_stride = 4;
+  options.search_keep = 2;  // of three starts: the ranking decides
+  blob_em::BlobFitterCpu search_fitter, recovery_fitter;
+  BlobObserver search(scene.body, scene.appearance, search_fitter, options), recovery(scene.body, scene.appearance, recovery_fitter, options);
+  ASSERT_EQ(search.load(scene.voxels), Presence::kBody);
+  ASSERT_EQ(recovery.load(scene.voxels), Presence::kBody);
+  std::vector<double> search_scores, recovery_scores;
+  const BlobFit expected = search.fit(starts, &search_scores, Detail::kSearch);
+  const BlobFit actual = recovery.fit(starts, &recovery_scores, Detail::kRecovery);
+  EXPECT_EQ(expected.hypothesis, 1);
+  EXPECT_EQ(actual.hypothesis, expected.hypothesis);
+  EXPECT_EQ(recovery_fitter.voxelCount(), 4000u) << "the kept starts end on the search's voxels";
+  EXPECT_NE(actual.log_likelihood, expected.log_likelihood) << "the ranking iterations fitted the same voxels";
+  EXPECT_NEAR(actual.log_likelihood, expected.log_likelihood, 0.05);
+  ASSERT_EQ(actual.blobs.size(), expected.blobs.size());
+  for (std::size_t j = 0; j < expected.blobs.size(); ++j)
+    EXPECT_LT((actual.blobs[j].shape.mean - expected.blobs[j].shape.mean).norm(), 0.08) << "blob " << j;
+  // One start pruned in each, not always the same: the two wrong ones can rank either way on
+  // fewer voxels (in ~6 % of seeds).
+  const auto pruned = [](const std::vector<double>& scores) { return std::count(scores.begin(), scores.end(), -INFINITY); };
+  EXPECT_EQ(pruned(search_scores), 1);
+  EXPECT_EQ(pruned(recovery_scores), 1);
+  EXPECT_TRUE(std::isfinite(recovery_scores[actual.hypothesis]));
+}
+
 // The levels of a frame's fit, as ObserverOptions documents them: the starts' iterations on every
 // starts_stride-th voxel when they are pruned, the chosen start's before coarse_iterations on
 // every coarse_stride-th, never the last iteration.
