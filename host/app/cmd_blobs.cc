@@ -68,6 +68,7 @@ struct BlobsCli {
   int overlay_frame = -1;  // -1: the first fitted frame
   bool refine = false;
   std::string refine_geometry = tracking::TrackerOptions().refine_layout_geometry ? "layout" : "learned";
+  double ghost_sigma = tracking::RefineOptions().ghost_sigma;
   bool layout = false;  // learn without split/merge; write the geometry to OUT/layout.txt
   bool force = false;
 };
@@ -207,7 +208,7 @@ class BlobsRun {
   }
 
   tracking::Voxels carve(int frame) {
-    return voxelsOf(observation_.grid, hull_.carveFrame(sequence_, frame));
+    return voxelsOf(observation_.grid, hull_.carveFrame(sequence_, frame), sequence_.cameras());
   }
 
   int learn(int first, int end) {
@@ -270,7 +271,9 @@ class BlobsRun {
   Json refineGiven(const tracking::Voxels& voxels, const Eigen::VectorXd& given) {
     const vision::AppearanceModel& appearance =
         cli_.refine_geometry == "layout" ? observer_.skeletalAppearance() : observer_.appearance();
-    const tracking::PoseRefiner refiner(subject_, appearance, voxels, tracking::RefineOptions{});
+    tracking::RefineOptions options;
+    options.ghost_sigma = cli_.ghost_sigma;
+    const tracking::PoseRefiner refiner(subject_, appearance, voxels, options);
     double refined_likelihood = 0;
     const Eigen::VectorXd refined = refiner.refine(given, &refined_likelihood);
     const auto from = body::forwardKinematics(subject_, given), to = body::forwardKinematics(subject_, refined);
@@ -351,6 +354,7 @@ void addBlobsCommand(CLI::App& app, const GlobalOptions& global) {
                     "--refine places layout (the body file's geometry with the learned colours, as track does) or learned blobs")
       ->check(CLI::IsMember({"layout", "learned"}))
       ->capture_default_str();
+  addGhostSigmaOption(blobs, cli->ghost_sigma);
   blobs->add_flag("--layout", cli->layout,
                   "Learn the appearance without split/merge and write its geometry as a body file's blob lines, OUT/layout.txt");
   blobs->add_flag("--force", cli->force, "Write into a non-empty output folder");

@@ -30,7 +30,7 @@ carve::Observation liveObservation(const io::Calibration& calibration, double vo
 
 }  // namespace
 
-tracking::Voxels voxelsOf(const carve::CarveGrid& grid, const carve::CarveResult& hull) {
+tracking::Voxels voxelsOf(const carve::CarveGrid& grid, const carve::CarveResult& hull, const std::vector<vision::Camera>& cameras) {
   tracking::Voxels voxels;
   voxels.positions.reserve(hull.voxels.size());
   voxels.colours.reserve(hull.voxels.size());
@@ -39,6 +39,7 @@ tracking::Voxels voxelsOf(const carve::CarveGrid& grid, const carve::CarveResult
     voxels.colours.push_back(Eigen::Vector3f(v.colour & 255, (v.colour >> 8) & 255, (v.colour >> 16) & 255) / 255.0f);
   }
   voxels.dark_cameras = hull.dark_cameras;
+  for (const vision::Camera& camera : cameras) voxels.camera_centres.push_back(camera.centre().cast<float>());
   return voxels;
 }
 
@@ -122,7 +123,7 @@ io::TrackFrame TrackSession::track(int frame, const std::vector<cv::Mat>& images
 
 io::TrackFrame TrackSession::estimate(int frame, const carve::CarveResult& hull, Stopwatch& watch) {
   if (hull.overflow) spdlog::warn("frame {}: the hull overflowed its buffers; tracking on what it kept", frame);
-  voxels_ = voxelsOf(observation_.grid, hull);
+  voxels_ = voxelsOf(observation_.grid, hull, calibration_.cameras);
   const double hull_ms = watch.lap() * 1e3;
   const tracking::FrameEstimate estimate = tracker_->step(voxels_);
   io::TrackFrame out;
@@ -239,6 +240,15 @@ void addCoarseFitOptions(CLI::App* command, int& coarse_stride, int& coarse_iter
       ->add_option("--coarse-iterations", coarse_iterations,
                    "Blob EM per frame: the chosen start's iterations before this one (never the last) fit every --coarse-stride-th voxel")
       ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
+}
+
+void addGhostSigmaOption(CLI::App* command, double& ghost_sigma) {
+  command
+      ->add_option("--ghost-sigma", ghost_sigma,
+                   "Articulated EM: a voxel outside every blob's K-sigma shell that every camera sees a blob's shell behind or in "
+                   "front of is a ghost of the pose's own hull and pulls no blob (0: every voxel is the body's)")
+      ->check(CLI::Range(0.0, 10.0))
       ->capture_default_str();
 }
 

@@ -38,7 +38,7 @@ struct TrackSessionOptions {
 };
 
 // A carved hull as the tracker's voxels: centres (m) and colours in [0, 1].
-tracking::Voxels voxelsOf(const carve::CarveGrid& grid, const carve::CarveResult& hull);
+tracking::Voxels voxelsOf(const carve::CarveGrid& grid, const carve::CarveResult& hull, const std::vector<vision::Camera>& cameras);
 
 // Particles per filter when none are asked for: the paper's §6 set-up.
 int defaultParticles(tracking::FilterKind filter);
@@ -46,6 +46,8 @@ int defaultParticles(tracking::FilterKind filter);
 // --coarse-stride and --coarse-iterations (tracking::ObserverOptions::coarse_stride,
 // coarse_iterations), for the commands that fit blobs to frames.
 void addCoarseFitOptions(CLI::App* command, int& coarse_stride, int& coarse_iterations);
+// --ghost-sigma (tracking::RefineOptions::ghost_sigma), for the commands that refine poses.
+void addGhostSigmaOption(CLI::App* command, double& ghost_sigma);
 
 // The subject's proportions: FOLDER/meta.json's "subject" segments when present (what a
 // calibration session would measure), else the built-in body model.

@@ -25,6 +25,8 @@ struct PoseRefiner::Placed {
   std::vector<Blob> blobs;
   std::vector<WhitenedGaussian3> space;
   std::vector<double> log_weight;  // −½ ln|2πΣ_j(q)| (the weight's and the colour's shares are in colour_terms_)
+  // With ghosts: camera c's centre whitened by blob j, W_j (C_c − μ_j), at j · cameras + c.
+  std::vector<Eigen::Vector3d> whitened_cameras;
 };
 
 namespace {
@@ -74,6 +76,8 @@ PoseRefiner::PoseRefiner(const body::BodyModel& subject, const vision::Appearanc
                          RefineOptions options)
     : subject_(subject), appearance_(appearance), options_(options) {
   if (voxels.size() == 0) throw Error("pose refinement needs voxels");
+  if (options_.ghost_sigma > 0)
+    for (const Eigen::Vector3f& c : voxels.camera_centres) cameras_.push_back(c.cast<double>());
   if (!appearance_.learned()) held_ = leanEntries(subject_);
   limbs_ = limbs(subject_, appearance_);
   const std::size_t stride = std::max<std::size_t>(1, voxels.size() / std::max(options_.max_voxels, 1));
@@ -108,8 +112,28 @@ PoseRefiner::Placed PoseRefiner::place(const Eigen::VectorXd& pose) const {
   for (const Blob& b : placed.blobs) {
     placed.space.push_back(whiten(b.shape));
     placed.log_weight.push_back(-0.5 * placed.space.back().log_det_cov - 1.5 * std::log(2 * M_PI));
+    for (const Eigen::Vector3d& c : cameras_) placed.whitened_cameras.push_back(placed.space.back().whitening * (c - b.shape.mean));
   }
   return placed;
+}
+
+// Whitened by blob j, the ray from camera c through the voxel is a + t d with a = W_j (C_c − μ_j)
+// and d = W_j (x − C_c) = u_j − a, u_j = W_j (x − μ_j); its nearest approach to μ_j is
+// |a|² − (a·d)² / |d|² (behind the voxel or in front of it: either hides the background).
+bool PoseRefiner::isGhost(const Placed& placed, const std::vector<Eigen::Vector3d>& whitened) const {
+  const double shell = options_.ghost_sigma * options_.ghost_sigma;
+  const std::size_t cameras = cameras_.size();
+  for (std::size_t c = 0; c < cameras; ++c) {
+    bool seen = false;
+    for (std::size_t j = 0; j < whitened.size() && !seen; ++j) {
+      const Eigen::Vector3d& a = placed.whitened_cameras[j * cameras + c];
+      const Eigen::Vector3d d = whitened[j] - a;
+      const double along = a.dot(d);
+      seen = a.squaredNorm() - along * along / d.squaredNorm() <= shell;
+    }
+    if (!seen) return false;  // outside the pose's silhouette in camera c: a voxel the pose cannot explain
+  }
+  return true;
 }
 
 double PoseRefiner::logTerm(const Placed& placed, std::size_t i, std::size_t j) const {
@@ -122,12 +146,26 @@ double PoseRefiner::logTerm(const Placed& placed, std::size_t i, std::size_t j) 
 void PoseRefiner::expectBlock(const Placed& placed, std::size_t begin, std::size_t end, bool with_means, Sums& sums) const {
   const std::size_t blobs = placed.blobs.size();
   if (with_means) sums.means.assign(blobs, Eigen::Vector3d::Zero()), sums.counts.assign(blobs, 0.0);
+  const bool ghosts = !cameras_.empty();
+  const double shell = options_.ghost_sigma * options_.ghost_sigma;
   std::vector<double> p(blobs);
+  std::vector<Eigen::Vector3d> whitened(blobs);
   for (std::size_t i = begin; i < end; ++i) {
-    double top = log_outlier_;
+    double top = log_outlier_, nearest = INFINITY;
     for (std::size_t j = 0; j < blobs; ++j) {
-      p[j] = logTerm(placed, i, j);
+      whitened[j] = placed.space[j].whitening * (positions_[i] - placed.space[j].mean);
+      const double dx = whitened[j].squaredNorm();
+      nearest = std::min(nearest, dx);
+      p[j] = placed.log_weight[j] + colour_terms_[i * blobs + j] - 0.5 * dx;
       top = std::max(top, p[j]);
+    }
+    if (ghosts && nearest > shell && isGhost(placed, whitened)) {
+      // The pose's own hull has this voxel: it gets the density of its best blob's shell, and no
+      // blob is pulled toward it.
+      double best = log_outlier_;
+      for (std::size_t j = 0; j < blobs; ++j) best = std::max(best, p[j] + 0.5 * (whitened[j].squaredNorm() - shell));
+      sums.log_likelihood += best;
+      continue;
     }
     double sum = std::exp(log_outlier_ - top);
     // log → scaled density. A term 30 nats under the largest is < 1e-13 of the sum (which is ≥ 1),

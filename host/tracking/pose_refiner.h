@@ -55,6 +55,26 @@ struct RefineOptions {
   // 225 / 184 (60_12, 94_13, 135_04), 1500 165 / 232 / 180, 1000 163 / 238 / 143 — level, and 1000
   // the cheapest (the search 4.9 → 1.9 ms a frame on the test phrase).
   int limb_voxels = 1000;
+  // The hull's ghosts (refine() only; searchLimbs ignores them). A voxel no blob holds within
+  // ghost_sigma (Mahalanobis) but every camera sees a blob behind or in front of within
+  // ghost_sigma is a ghost of the pose's own hull: it takes no responsibility from the blobs,
+  // and its density is that of the best blob's ghost_sigma shell. 0: every voxel is the body's.
+  // Needs Voxels::camera_centres.
+  // Why: four cameras carve ~35 % more hull than eight (CMU 94_13, frames 0/50/100: 11 446 /
+  // 11 863 / 11 357 voxels against 8 385 / 8 959 / 8 489 with the ring8 rig), and at the true
+  // poses of 94_13 (frames 40–59) the refinement turns the shoulder line 15–28° with four
+  // cameras, −8° to 1° with eight. Measured at the true poses (`blobs SEQ --frames 40:60 --refine`,
+  // the joints' mean shift, mm, for 60_12 / 94_13 / 135_04 / the test phrase): 0 gives 16.9 /
+  // 28.9 / 23.1 / 18.6; 1.5 5.8 / 21.1 / 21.1 / 10.0; 1.75 9.2 / 20.7 / 19.1 / 8.8; 2 10.5 /
+  // 23.2 / 18.2 / 8.2; 2.5 11.5 / 26.6 / 19.7 / 15.7. Tracking with 1.75 (VLMM, 150 frames,
+  // seeds 1–6, average max-joint mm) was worse but on 135_04: 60_12 180.8 against 166.9, 94_13
+  // 82.0 against 71.8, 135_04 166.4 against 174.2 (the kick lost at one seed of six, not two),
+  // the test phrase 78.3 against 69.5 and the whole phrase 87.5 against 82.8. On the test phrase
+  // its first 13 frames were 26–38 mm (mean joint 12–18) against 53–74 (20–33); from frame 13
+  // (a foot's tip 83 mm off) the error grew. Hence 0. Tried and worse: ghosts in the limb search
+  // too (seeds 1–3: 213 / 83 / 409 / 111 mm); a ghost at the outliers' density (295 / 218 / 622
+  // / 250); at the shell's density without its colour (184 / 89 / 227 / 77).
+  double ghost_sigma = 0;
 };
 
 class PoseRefiner {
@@ -93,11 +113,15 @@ class PoseRefiner {
   void expectBlock(const Placed& placed, std::size_t begin, std::size_t end, bool with_means, Sums& sums) const;
   // Voxel i's log density terms ln π_j N(x_i; μ_j, Σ_j) N(c_i; ν_j, Λ_j) of blob j.
   double logTerm(const Placed& placed, std::size_t i, std::size_t j) const;
+  // Whether a voxel outside every blob's ghost_sigma shell, at W_j (x − μ_j) from blob j, is in
+  // the placed blobs' own hull: every camera sees a blob's shell along its ray through the voxel.
+  bool isGhost(const Placed& placed, const std::vector<Eigen::Vector3d>& whitened) const;
 
   const body::BodyModel& subject_;
   const vision::AppearanceModel& appearance_;
   RefineOptions options_;
   std::vector<Eigen::Vector3d> positions_, colours_;
+  std::vector<Eigen::Vector3d> cameras_;  // the cameras' centres, with ghost_sigma > 0
   std::vector<double> colour_terms_;  // voxel i, blob j at i·blobs + j: ln π_j + ln N(c_i; ν_j, Λ_j), π with the outliers' share out
   double log_outlier_ = 0;
   std::vector<int> held_;  // pose entries the refinement leaves: the lean, while the appearance is the layout

@@ -157,6 +157,24 @@ TEST_F(CliBlobs, RefiningTheGivenPosesFindsWhereTheLikelihoodPutsThem) {
   }
 }
 
+// Four cameras carve ghosts: volume every camera sees through the body but the body does not fill.
+// With --ghost-sigma the refinement takes the voxels its pose's own hull would have but its blobs
+// do not hold as such ghosts, and at the true poses it moves the joints less (on the studio's test
+// phrase, frames 0–9: 17.5 mm without, 8.7 with 1.75).
+TEST_F(CliBlobs, TheGhostsOfThePosesOwnHullKeepTheRefinementNearerTheTruth) {
+  const auto shift = [&](const std::string& ghost_sigma) {
+    const fs::path out = dir_ / ("ghosts_" + ghost_sigma);
+    const auto result = runCli("blobs " + (dir_ / "seq").string() + " -o " + out.string() + " --frames 0:10 --refine --ghost-sigma " + ghost_sigma);
+    EXPECT_EQ(result.exit_code, 0) << result.err;
+    const std::string key = "refine_joint_shift_mm_avg=";
+    const std::size_t at = result.out.find(key);
+    EXPECT_NE(at, std::string::npos) << result.out;
+    return at == std::string::npos ? NAN : std::stod(result.out.substr(at + key.size()));
+  };
+  const double plain = shift("0"), with_ghosts = shift("1.75");
+  EXPECT_LT(with_ghosts, 0.7 * plain) << "without ghosts " << plain << " mm, with " << with_ghosts;
+}
+
 // The studio's shirt has short sleeves: each upper arm is blue at the shoulder, skin at the
 // elbow, and must end with two blobs in those colours; the plain segments keep their layout's.
 TEST_F(CliBlobs, TheSleeveSplitsAndPlainSegmentsDoNot) {
