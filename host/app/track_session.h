@@ -37,7 +37,8 @@ struct TrackSessionOptions {
   tracking::TrackerOptions tracker;
 };
 
-// A carved hull as the tracker's voxels: centres (m) and colours in [0, 1].
+// A carved hull as the tracker's voxels: centres (m) and colours in [0, 1], and where the cameras that
+// carved it stand (the refinement's ghosts need them, tracking::RefineOptions::ghost_sigma).
 tracking::Voxels voxelsOf(const carve::CarveGrid& grid, const carve::CarveResult& hull, const std::vector<vision::Camera>& cameras);
 
 // Particles per filter when none are asked for: the paper's §6 set-up.
