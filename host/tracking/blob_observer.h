@@ -223,7 +223,7 @@ class BlobObserver {
   // one-Gaussian L/N (`single` stays 0: only the voxels a fit ends on need it).
   Detailed everyKthVoxel(const VoxelSummary& voxels, int k) const;
   const Detailed& detailed(Detail detail);  // builds search_ on the frame's first search
-  const Detailed& searchStarts();  // the search's pruning voxels, built on the frame's first search
+  const Detailed& searchStarts();  // a recovery's ranking voxels, built on the frame's first recovery
   // The iterations of one fit: which starts go how far, on which voxels.
   struct Schedule {
     // The iterations before `end` (from the level before's end) fit these voxels, each standing for
