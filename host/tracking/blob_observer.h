@@ -80,8 +80,9 @@ struct ObserverOptions {
   // that many); 1: on its voxels. Not the first frame's search: the appearance is learned at
   // the poses it leads to. There, ranking on every 4th (every 8th voxel) led CMU 60_12's frame 0
   // with a pose 174 mm off (max joint) instead of 73, and every 2nd with one 175 mm off; 60_12
-  // then averaged 192.3 mm over 150 frames (seeds 1–6) against 166.9. A recovery's fits took
-  // 545–626 → 232 ms on CMU 135_04 (its refinements another ~200).
+  // then averaged 192.3 mm over 150 frames (seeds 1–6) against 166.9. A search's blob EM over
+  // its 360 starts took 545–626 ms ranked on the search's voxels, 232 ranked on every 4th (CMU
+  // 135_04, seed 1); a recovery's refinements take another ~190–250.
   int search_starts_stride = 4;
   double outlier_weight = 0.05;  // the visual hull's ghost volume, for blob EM
   double lost_gain = 0.25;       // nats per voxel over one Gaussian; below: lost
