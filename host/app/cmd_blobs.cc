@@ -68,7 +68,7 @@ struct BlobsCli {
   int overlay_frame = -1;  // -1: the first fitted frame
   bool refine = false;
   std::string refine_geometry = tracking::TrackerOptions().refine_layout_geometry ? "layout" : "learned";
-  double ghost_sigma = tracking::RefineOptions().ghost_sigma;
+  tracking::RefineOptions refine_options;  // --ghost-sigma, --silhouette-*
   bool layout = false;  // learn without split/merge; write the geometry to OUT/layout.txt
   bool force = false;
 };
@@ -144,6 +144,8 @@ struct Totals {
   int refined = 0;
   double refine_shift_m = 0;                                  // Σ over frames of the joints' mean shift
   Eigen::Vector3d refine_offset_m = Eigen::Vector3d::Zero();  // Σ over frames of their mean offset
+  int errors = 0;                                             // frames refined from a track's pose with ground truth
+  double error_given_m = 0, error_refined_m = 0;              // Σ over them of the joints' mean error
 };
 
 class BlobsRun {
@@ -192,6 +194,9 @@ class BlobsRun {
       const Eigen::Vector3d offset = totals_.refine_offset_m * 1e3 / totals_.refined;
       fmt::print(" refine_joint_shift_mm_avg={:.1f} refine_offset_mm={:.1f},{:.1f},{:.1f}", totals_.refine_shift_m * 1e3 / totals_.refined,
                  offset.x(), offset.y(), offset.z());
+      if (totals_.errors > 0)
+        fmt::print(" refine_truth_error_mm={:.1f}->{:.1f}", totals_.error_given_m * 1e3 / totals_.errors,
+                   totals_.error_refined_m * 1e3 / totals_.errors);
     }
     fmt::print("\n");
   }
@@ -261,19 +266,17 @@ class BlobsRun {
     for (std::size_t b = 0; b < fit.blobs.size(); ++b) blobs.push_back(blobJson(fit.blobs[b], subject_.segments()[model[b].segment].name));
     if (const auto truth = truth_.find(frame); truth != truth_.end()) line["error_m"] = score(fit, truth->second, blobs);
     line["blobs"] = std::move(blobs);
-    if (const auto given = poses_.find(frame); cli_.refine && given != poses_.end()) line["refine"] = refineGiven(voxels, given->second);
+    if (const auto given = poses_.find(frame); cli_.refine && given != poses_.end()) line["refine"] = refineGiven(voxels, given->second, frame);
     if (!overlay.empty() && !cv::imwrite(overlay.string(), overlayPicture(sequence_, frame, fit.blobs)))
       throw Error(fmt::format("{}: cannot write", overlay.string()));
     return line;
   }
 
   // Articulated EM from the frame's given pose: where each joint moves, and the likelihoods.
-  Json refineGiven(const tracking::Voxels& voxels, const Eigen::VectorXd& given) {
+  Json refineGiven(const tracking::Voxels& voxels, const Eigen::VectorXd& given, int frame) {
     const vision::AppearanceModel& appearance =
         cli_.refine_geometry == "layout" ? observer_.skeletalAppearance() : observer_.appearance();
-    tracking::RefineOptions options;
-    options.ghost_sigma = cli_.ghost_sigma;
-    const tracking::PoseRefiner refiner(subject_, appearance, voxels, options);
+    const tracking::PoseRefiner refiner(subject_, appearance, voxels, cli_.refine_options);
     double refined_likelihood = 0;
     const Eigen::VectorXd refined = refiner.refine(given, &refined_likelihood);
     const auto from = body::forwardKinematics(subject_, given), to = body::forwardKinematics(subject_, refined);
@@ -286,14 +289,28 @@ class BlobsRun {
       offset += d / static_cast<double>(from.size());
       shift += d.norm() / static_cast<double>(from.size());
     }
+    Json result;
+    if (const auto truth = truth_.find(frame); truth != truth_.end() && cli_.poses != "truth") {
+      // How far the given and the refined poses' joints are from the true ones (mean over joints).
+      const auto joints = body::forwardKinematics(subject_, truth->second);
+      double given_error = 0, refined_error = 0;
+      for (std::size_t s = 0; s < joints.size(); ++s) {
+        given_error += (from[s].joint - joints[s].joint).norm() / static_cast<double>(joints.size());
+        refined_error += (to[s].joint - joints[s].joint).norm() / static_cast<double>(joints.size());
+      }
+      result["error_given_m"] = given_error;
+      result["error_refined_m"] = refined_error;
+      totals_.error_given_m += given_error, totals_.error_refined_m += refined_error, ++totals_.errors;
+    }
     ++totals_.refined;
     totals_.refine_shift_m += shift;
     totals_.refine_offset_m += offset;
-    return {{"log_likelihood_given", refiner.logLikelihood(given)},
-            {"log_likelihood_refined", refined_likelihood},
-            {"joint_shift_m", shift},
-            {"offset_m", {offset.x(), offset.y(), offset.z()}},
-            {"joints_m", std::move(shifts)}};
+    result["log_likelihood_given"] = refiner.logLikelihood(given);
+    result["log_likelihood_refined"] = refined_likelihood;
+    result["joint_shift_m"] = shift;
+    result["offset_m"] = {offset.x(), offset.y(), offset.z()};
+    result["joints_m"] = std::move(shifts);
+    return result;
   }
 
   // Each observed blob's distance to its model blob placed at the true pose; the frame's largest.
@@ -354,7 +371,7 @@ void addBlobsCommand(CLI::App& app, const GlobalOptions& global) {
                     "--refine places layout (the body file's geometry with the learned colours, as track does) or learned blobs")
       ->check(CLI::IsMember({"layout", "learned"}))
       ->capture_default_str();
-  addGhostSigmaOption(blobs, cli->ghost_sigma);
+  addRefineOptions(blobs, cli->refine_options);
   blobs->add_flag("--layout", cli->layout,
                   "Learn the appearance without split/merge and write its geometry as a body file's blob lines, OUT/layout.txt");
   blobs->add_flag("--force", cli->force, "Write into a non-empty output folder");

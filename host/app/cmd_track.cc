@@ -49,7 +49,7 @@ struct TrackCli {
   bool refine = tracking::TrackerOptions().refine_estimate;
   bool limb_search = tracking::TrackerOptions().limb_search;
   std::string refine_geometry = tracking::TrackerOptions().refine_layout_geometry ? "layout" : "learned";
-  double ghost_sigma = tracking::RefineOptions().ghost_sigma;
+  tracking::RefineOptions refine_options;  // --ghost-sigma, --silhouette-*
   bool force = false;
   // --live
   std::vector<std::string> live;
@@ -86,7 +86,7 @@ TrackSessionOptions sessionOptions(const GlobalOptions& global, const TrackCli& 
   options.tracker.refine_estimate = cli.refine;
   options.tracker.limb_search = cli.limb_search;
   options.tracker.refine_layout_geometry = cli.refine_geometry == "layout";
-  options.tracker.refine.ghost_sigma = cli.ghost_sigma;
+  options.tracker.refine = cli.refine_options;
   options.tracker.seed = global.seed;
   return options;
 }
@@ -295,7 +295,7 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
                     "with the learned colours) or learned (the appearance as blob EM fits it)")
       ->check(CLI::IsMember({"layout", "learned"}))
       ->capture_default_str();
-  addGhostSigmaOption(track, cli->ghost_sigma);
+  addRefineOptions(track, cli->refine_options);
   track->add_option("--appearance", cli->appearance, "Start from this appearance model instead of learning one");
   track->add_flag("--force", cli->force, "Replace the track files in a non-empty output folder");
   track->add_option("--live", cli->live, "Track these sources as they come, one per camera of --calib: /dev/videoN or an index, a video, an image folder")

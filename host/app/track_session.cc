@@ -243,12 +243,28 @@ void addCoarseFitOptions(CLI::App* command, int& coarse_stride, int& coarse_iter
       ->capture_default_str();
 }
 
-void addGhostSigmaOption(CLI::App* command, double& ghost_sigma) {
+void addRefineOptions(CLI::App* command, tracking::RefineOptions& refine) {
   command
-      ->add_option("--ghost-sigma", ghost_sigma,
+      ->add_option("--ghost-sigma", refine.ghost_sigma,
                    "Articulated EM: a voxel outside every blob's K-sigma shell that every camera sees a blob's shell behind or in "
                    "front of is a ghost of the pose's own hull and pulls no blob (0: every voxel is the body's)")
       ->check(CLI::Range(0.0, 10.0))
+      ->capture_default_str();
+  command
+      ->add_option("--silhouette-weight", refine.silhouette_weight,
+                   "Articulated EM, the limb search and a search's ranking score a pose by L less this times the share of the "
+                   "cameras' rays through the hull that pass no blob (0: by L alone)")
+      ->check(CLI::Range(0.0, 100.0))
+      ->capture_default_str();
+  command
+      ->add_option("--silhouette-sigma", refine.silhouette_sigma, "A ray through the hull passes a blob when it comes within this many sigma of it")
+      ->check(CLI::Range(0.5, 10.0))
+      ->capture_default_str();
+  command
+      ->add_option("--silhouette-pull", refine.silhouette_pull,
+                   "Articulated EM: each ray that passes no blob pulls the blob it passes nearest toward it, with this weight against "
+                   "a voxel's (0: rays only score)")
+      ->check(CLI::Range(0.0, 100.0))
       ->capture_default_str();
 }
 

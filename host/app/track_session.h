@@ -47,8 +47,9 @@ int defaultParticles(tracking::FilterKind filter);
 // --coarse-stride and --coarse-iterations (tracking::ObserverOptions::coarse_stride,
 // coarse_iterations), for the commands that fit blobs to frames.
 void addCoarseFitOptions(CLI::App* command, int& coarse_stride, int& coarse_iterations);
-// --ghost-sigma (tracking::RefineOptions::ghost_sigma), for the commands that refine poses.
-void addGhostSigmaOption(CLI::App* command, double& ghost_sigma);
+// --ghost-sigma and --silhouette-weight, -sigma, -pull (tracking::RefineOptions), for the
+// commands that refine poses.
+void addRefineOptions(CLI::App* command, tracking::RefineOptions& refine);
 
 // The subject's proportions: FOLDER/meta.json's "subject" segments when present (what a
 // calibration session would measure), else the built-in body model.

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numeric>
 #include <optional>
 
 #include <Eigen/Cholesky>
@@ -19,6 +20,8 @@ namespace {
 constexpr double kLogNegligible = -30.0;
 // Voxels per block of the E-step (PoseRefiner::expect): the blocks are shared among the threads.
 constexpr std::size_t kExpectBlock = 512;
+// Silhouette voxels per block of PoseRefiner::meetRays (each has a ray from every camera).
+constexpr std::size_t kRayBlock = 128;
 }  // namespace
 
 struct PoseRefiner::Placed {
@@ -76,7 +79,7 @@ PoseRefiner::PoseRefiner(const body::BodyModel& subject, const vision::Appearanc
                          RefineOptions options)
     : subject_(subject), appearance_(appearance), options_(options) {
   if (voxels.size() == 0) throw Error("pose refinement needs voxels");
-  if (options_.ghost_sigma > 0)
+  if (options_.ghost_sigma > 0 || options_.silhouette_weight > 0)
     for (const Eigen::Vector3f& c : voxels.camera_centres) cameras_.push_back(c.cast<double>());
   if (!appearance_.learned()) held_ = leanEntries(subject_);
   limbs_ = limbs(subject_, appearance_);
@@ -87,6 +90,8 @@ PoseRefiner::PoseRefiner(const body::BodyModel& subject, const vision::Appearanc
     colours_.push_back(voxels.colours[i].cast<double>());
     lo = lo.cwiseMin(positions_.back()), hi = hi.cwiseMax(positions_.back());
   }
+  silhouettes_ = options_.silhouette_weight > 0 && !cameras_.empty();
+  limb_stride_ = std::max<std::size_t>(1, positions_.size() / std::max(options_.limb_voxels, 1));
   // As blob EM's: uniform over the hull's box grown by 10 cm, times the unit colour cube.
   log_outlier_ = std::log(options_.outlier_weight) - std::log(((hi - lo).array() + 0.2).prod());
   // The weights and colour Gaussians do not move with the pose, so their share of every voxel's
@@ -118,19 +123,28 @@ PoseRefiner::Placed PoseRefiner::place(const Eigen::VectorXd& pose) const {
 }
 
 // Whitened by blob j, the ray from camera c through the voxel is a + t d with a = W_j (C_c − μ_j)
-// and d = W_j (x − C_c) = u_j − a, u_j = W_j (x − μ_j); its nearest approach to μ_j is
-// |a|² − (a·d)² / |d|² (behind the voxel or in front of it: either hides the background).
+// and d = W_j (x − C_c) = u_j − a, u_j = W_j (x − μ_j) (t = 0 at the camera, 1 at the voxel); its
+// nearest approach to μ_j is |a|² − (a·d)² / |d|² at t = −a·d / |d|² (behind the voxel or in front
+// of it: either hides the background).
+namespace {
+struct RayApproach {
+  double distance2;  // squared, whitened
+  double at;         // t
+};
+RayApproach approach(const Eigen::Vector3d& a, const Eigen::Vector3d& u) {
+  const Eigen::Vector3d d = u - a;
+  const double along = a.dot(d), length2 = d.squaredNorm();
+  return {a.squaredNorm() - along * along / length2, -along / length2};
+}
+}  // namespace
+
 bool PoseRefiner::isGhost(const Placed& placed, const std::vector<Eigen::Vector3d>& whitened) const {
   const double shell = options_.ghost_sigma * options_.ghost_sigma;
   const std::size_t cameras = cameras_.size();
   for (std::size_t c = 0; c < cameras; ++c) {
     bool seen = false;
-    for (std::size_t j = 0; j < whitened.size() && !seen; ++j) {
-      const Eigen::Vector3d& a = placed.whitened_cameras[j * cameras + c];
-      const Eigen::Vector3d d = whitened[j] - a;
-      const double along = a.dot(d);
-      seen = a.squaredNorm() - along * along / d.squaredNorm() <= shell;
-    }
+    for (std::size_t j = 0; j < whitened.size() && !seen; ++j)
+      seen = approach(placed.whitened_cameras[j * cameras + c], whitened[j]).distance2 <= shell;
     if (!seen) return false;  // outside the pose's silhouette in camera c: a voxel the pose cannot explain
   }
   return true;
@@ -146,7 +160,7 @@ double PoseRefiner::logTerm(const Placed& placed, std::size_t i, std::size_t j) 
 void PoseRefiner::expectBlock(const Placed& placed, std::size_t begin, std::size_t end, bool with_means, Sums& sums) const {
   const std::size_t blobs = placed.blobs.size();
   if (with_means) sums.means.assign(blobs, Eigen::Vector3d::Zero()), sums.counts.assign(blobs, 0.0);
-  const bool ghosts = !cameras_.empty();
+  const bool ghosts = options_.ghost_sigma > 0 && !cameras_.empty();
   const double shell = options_.ghost_sigma * options_.ghost_sigma;
   std::vector<double> p(blobs);
   std::vector<Eigen::Vector3d> whitened(blobs);
@@ -211,7 +225,93 @@ double PoseRefiner::expect(const Placed& placed, std::vector<Eigen::Vector3d>* m
 
 double PoseRefiner::logLikelihood(const Eigen::VectorXd& pose) const { return expect(place(pose), nullptr, nullptr); }
 
-Eigen::VectorXd PoseRefiner::refine(Eigen::VectorXd pose, double* log_likelihood) const {
+double PoseRefiner::score(const Eigen::VectorXd& pose) const {
+  const Placed placed = place(pose);
+  const double log_likelihood = expect(placed, nullptr, nullptr);
+  return silhouettes_ ? log_likelihood - options_.silhouette_weight * meetRays(placed, nullptr, nullptr) : log_likelihood;
+}
+
+double PoseRefiner::silhouetteMiss(const Eigen::VectorXd& pose) const {
+  return cameras_.empty() ? 0.0 : meetRays(place(pose), nullptr, nullptr);
+}
+
+void PoseRefiner::markMetRays(const Placed& placed, const std::vector<int>& blobs, std::vector<char>& met) const {
+  const std::size_t cameras = cameras_.size();
+  const double shell = options_.silhouette_sigma * options_.silhouette_sigma;
+  parallelFor(rayVoxels(), [&](std::size_t first, std::size_t last) {
+    for (std::size_t v = first; v < last; ++v) {
+      char* ray = &met[v * cameras];
+      if (std::all_of(ray, ray + cameras, [](char m) { return m != 0; })) continue;
+      const Eigen::Vector3d& x = positions_[v * limb_stride_];
+      for (const int j : blobs) {
+        const Eigen::Vector3d u = placed.space[j].whitening * (x - placed.space[j].mean);
+        for (std::size_t c = 0; c < cameras; ++c)
+          if (!ray[c]) ray[c] = approach(placed.whitened_cameras[j * cameras + c], u).distance2 <= shell;
+      }
+    }
+  }, kRayBlock);
+}
+
+std::size_t PoseRefiner::rayVoxels() const { return (positions_.size() + limb_stride_ - 1) / limb_stride_; }
+
+// One block of silhouette voxels: its missed rays, and with `pulls` where on them (the point
+// nearest the centre of the blob they pass nearest) they pull each blob, summed.
+void PoseRefiner::meetRaysBlock(const Placed& placed, std::size_t begin, std::size_t end, RaySums& sums, bool with_pulls) const {
+  const std::size_t cameras = cameras_.size(), blobs = placed.blobs.size();
+  const double shell = options_.silhouette_sigma * options_.silhouette_sigma;
+  if (with_pulls) sums.pulls.assign(blobs, Eigen::Vector3d::Zero()), sums.pulled.assign(blobs, 0.0);
+  std::vector<Eigen::Vector3d> u(blobs);
+  for (std::size_t v = begin; v < end; ++v) {
+    const Eigen::Vector3d& x = positions_[v * limb_stride_];
+    for (std::size_t j = 0; j < blobs; ++j) u[j] = placed.space[j].whitening * (x - placed.space[j].mean);
+    for (std::size_t c = 0; c < cameras; ++c) {
+      RayApproach nearest{INFINITY, 0};
+      std::size_t best = 0;
+      for (std::size_t j = 0; j < blobs; ++j) {
+        const RayApproach r = approach(placed.whitened_cameras[j * cameras + c], u[j]);
+        if (r.distance2 < nearest.distance2) nearest = r, best = j;
+        if (!with_pulls && nearest.distance2 <= shell) break;  // met: which blob meets it does not matter
+      }
+      if (nearest.distance2 <= shell) continue;
+      ++sums.missed;
+      if (!with_pulls) continue;
+      sums.pulls[best] += cameras_[c] + nearest.at * (x - cameras_[c]);
+      sums.pulled[best] += 1;
+    }
+  }
+}
+
+double PoseRefiner::meetRays(const Placed& placed, std::vector<Eigen::Vector3d>* means, std::vector<double>* counts) const {
+  const std::size_t voxels = rayVoxels(), blobs = placed.blobs.size();
+  const bool with_pulls = means != nullptr && options_.silhouette_pull > 0;
+  // Fixed blocks summed in order, as in expect(): the result does not depend on the threads.
+  const std::size_t block_count = (voxels + kRayBlock - 1) / kRayBlock;
+  std::vector<RaySums> sums(block_count);
+  parallelFor(block_count, [&](std::size_t first, std::size_t last) {
+    for (std::size_t block = first; block < last; ++block)
+      meetRaysBlock(placed, block * kRayBlock, std::min(voxels, (block + 1) * kRayBlock), sums[block], with_pulls);
+  }, 1);
+  std::size_t missed = 0;
+  std::vector<Eigen::Vector3d> pulls(blobs, Eigen::Vector3d::Zero());
+  std::vector<double> pulled(blobs, 0.0);
+  for (const RaySums& s : sums) {
+    missed += s.missed;
+    if (!with_pulls) continue;
+    for (std::size_t j = 0; j < blobs; ++j) pulls[j] += s.pulls[j], pulled[j] += s.pulled[j];
+  }
+  // A silhouette voxel stands for limb_stride_ of the E-step's voxels.
+  const double weight = options_.silhouette_pull * static_cast<double>(limb_stride_);
+  for (std::size_t j = 0; with_pulls && j < blobs; ++j) {
+    if (pulled[j] == 0) continue;
+    const double total = (*counts)[j] + weight * pulled[j];
+    (*means)[j] = ((*counts)[j] * (*means)[j] + weight * pulls[j]) / total;
+    (*counts)[j] = total;
+  }
+  const std::size_t rays = voxels * cameras_.size();
+  return rays > 0 ? static_cast<double>(missed) / static_cast<double>(rays) : 0.0;
+}
+
+Eigen::VectorXd PoseRefiner::refine(Eigen::VectorXd pose, double* score) const {
   const body::PointFitter fitter(subject_, appearance_.centres());
   // The current pose's blobs and E-step: its x̄_j, N_j and L.
   struct Expected {
@@ -223,6 +323,7 @@ Eigen::VectorXd PoseRefiner::refine(Eigen::VectorXd pose, double* log_likelihood
   const auto expectAt = [&](const Eigen::VectorXd& q) {
     Expected e{place(q), {}, {}, 0};
     e.score = expect(e.placed, &e.means, &e.counts);
+    if (silhouettes_) e.score -= options_.silhouette_weight * meetRays(e.placed, &e.means, &e.counts);
     return e;
   };
   Expected current = expectAt(pose);
@@ -249,7 +350,7 @@ Eigen::VectorXd PoseRefiner::refine(Eigen::VectorXd pose, double* log_likelihood
     pose = best;
     current = std::move(*best_expected);
   }
-  if (log_likelihood) *log_likelihood = current.score;
+  if (score) *score = current.score;
   return pose;
 }
 
@@ -284,7 +385,7 @@ constexpr double kDistinctRad = 0.1;
 
 Eigen::VectorXd PoseRefiner::searchLimbs(Eigen::VectorXd pose, const std::vector<Eigen::VectorXd>& candidates) const {
   const std::size_t blobs = appearance_.size();
-  const std::size_t stride = std::max<std::size_t>(1, positions_.size() / std::max(options_.limb_voxels, 1));
+  const std::size_t stride = limb_stride_;
   const std::size_t voxels = (positions_.size() + stride - 1) / stride;  // voxel v is positions_[v · stride]
   std::vector<double> rest(voxels);
   for (const Limb& limb : limbs_) {
@@ -305,6 +406,15 @@ Eigen::VectorXd PoseRefiner::searchLimbs(Eigen::VectorXd pose, const std::vector
         rest[i] = logSumExp(terms);
       }
     }, kExpectBlock);
+    // The silhouettes' rays the blobs off the limb meet (the silhouette voxels are these voxels).
+    std::vector<char> met_by_rest;
+    if (silhouettes_) {
+      std::vector<int> rest_blobs;
+      for (std::size_t j = 0; j < blobs; ++j)
+        if (!in_limb[j]) rest_blobs.push_back(static_cast<int>(j));
+      met_by_rest.assign(voxels * cameras_.size(), 0);
+      markMetRays(placed, rest_blobs, met_by_rest);
+    }
     // The candidates share the threads, each summed over its voxels in order: the choice does
     // not depend on the threads (and a tie keeps the first, the pose's own angles).
     std::vector<double> totals(trials.size());
@@ -319,6 +429,12 @@ Eigen::VectorXd PoseRefiner::searchLimbs(Eigen::VectorXd pose, const std::vector
           total += logSumExp(terms);
         }
         totals[c] = total;
+        if (silhouettes_) {  // the score per voxel, as score()'s
+          std::vector<char> met = met_by_rest;
+          markMetRays(moved, limb.blobs, met);
+          const double missed = static_cast<double>(std::count(met.begin(), met.end(), 0)) / static_cast<double>(met.size());
+          totals[c] = total / static_cast<double>(voxels) - options_.silhouette_weight * missed;
+        }
       }
     }, 1);
     pose = trials[std::max_element(totals.begin(), totals.end()) - totals.begin()];

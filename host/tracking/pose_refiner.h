@@ -75,6 +75,20 @@ struct RefineOptions {
   // too (seeds 1–3: 213 / 83 / 409 / 111 mm); a ghost at the outliers' density (295 / 218 / 622
   // / 250); at the shell's density without its colour (184 / 89 / 227 / 77).
   double ghost_sigma = 0;
+  // The silhouettes: a pose whose blobs leave part of the cameras' silhouettes uncovered explains
+  // less of what they saw. Every ⌊n / limb_voxels⌋-th voxel's ray from every camera (the hull
+  // projects onto the silhouettes) is missed when it passes no blob within silhouette_sigma
+  // (Mahalanobis). A pose's score is L − silhouette_weight · (the share of rays missed): the
+  // refinement accepts a step only when it raises the score, and the limb search and the ranking
+  // of a search's refined starts go by it. With silhouette_pull, each missed ray also pulls the
+  // blob it passes nearest toward its nearest point in the refinement's M-step, as that many of
+  // the E-step's voxels would. 0: by L alone. Needs Voxels::camera_centres.
+  // Why: the voxels' L does not see a limb hidden in the hull's ghosts. At the tracked poses of CMU
+  // 94_13 and 135_04 (seed 1, own appearance) L is above the truth's at 146 and 108 frames of
+  // 150, but the truth misses fewer rays at 126 and 148 (2–5 % against 3–13 %).
+  double silhouette_weight = 0;
+  double silhouette_sigma = 2;
+  double silhouette_pull = 0;
 };
 
 class PoseRefiner {
@@ -85,8 +99,8 @@ class PoseRefiner {
   PoseRefiner(body::BodyModel&&, const vision::AppearanceModel&, const Voxels&, RefineOptions) = delete;
   PoseRefiner(const body::BodyModel&, vision::AppearanceModel&&, const Voxels&, RefineOptions) = delete;
 
-  // `log_likelihood`, when given, gets L at the returned pose.
-  Eigen::VectorXd refine(Eigen::VectorXd pose, double* log_likelihood = nullptr) const;
+  // `score`, when given, gets the returned pose's score(): L, less the silhouettes' term.
+  Eigen::VectorXd refine(Eigen::VectorXd pose, double* score = nullptr) const;
   // A search over the limbs, one at a time (limbs() below): each limb's angles are set to
   // those of whichever of `candidates` (full poses; only their limb angles are read) gives
   // the highest L, the pose's own among them. Why: articulated EM only climbs, and cannot lift
@@ -98,6 +112,10 @@ class PoseRefiner {
   Eigen::VectorXd searchLimbs(Eigen::VectorXd pose, const std::vector<Eigen::VectorXd>& candidates) const;
   // L(q) per voxel used.
   double logLikelihood(const Eigen::VectorXd& pose) const;
+  // The share of the silhouettes' rays (RefineOptions::silhouette_weight) no blob meets at q.
+  double silhouetteMiss(const Eigen::VectorXd& pose) const;
+  // L(q) − silhouette_weight · silhouetteMiss(q).
+  double score(const Eigen::VectorXd& pose) const;
 
  private:
   struct Placed;
@@ -116,12 +134,28 @@ class PoseRefiner {
   // Whether a voxel outside every blob's ghost_sigma shell, at W_j (x − μ_j) from blob j, is in
   // the placed blobs' own hull: every camera sees a blob's shell along its ray through the voxel.
   bool isGhost(const Placed& placed, const std::vector<Eigen::Vector3d>& whitened) const;
+  // The silhouettes (RefineOptions::silhouette_weight): the rays from every camera through every
+  // limb_stride_-th voxel (silhouette voxel v, camera c: ray v · cameras + c).
+  std::size_t rayVoxels() const;
+  struct RaySums {
+    std::size_t missed = 0;
+    std::vector<Eigen::Vector3d> pulls;  // Σ over the rays pulling blob j of their points nearest it
+    std::vector<double> pulled;          // how many rays pull blob j
+  };
+  void meetRaysBlock(const Placed& placed, std::size_t begin, std::size_t end, RaySums& sums, bool with_pulls) const;
+  // The share of the rays no blob meets; with `means` and `counts` (the E-step's x̄_j and N_j)
+  // and silhouette_pull, each missed ray also pulls the blob it passes nearest toward it.
+  double meetRays(const Placed& placed, std::vector<Eigen::Vector3d>* means, std::vector<double>* counts) const;
+  // Marks in `met` the rays one of `blobs` meets (those marked already are not tested again).
+  void markMetRays(const Placed& placed, const std::vector<int>& blobs, std::vector<char>& met) const;
 
   const body::BodyModel& subject_;
   const vision::AppearanceModel& appearance_;
   RefineOptions options_;
   std::vector<Eigen::Vector3d> positions_, colours_;
-  std::vector<Eigen::Vector3d> cameras_;  // the cameras' centres, with ghost_sigma > 0
+  std::vector<Eigen::Vector3d> cameras_;  // the cameras' centres, with ghost_sigma or silhouette_weight > 0
+  std::size_t limb_stride_ = 1;           // searchLimbs' and the silhouettes' voxels: every limb_stride_-th of positions_
+  bool silhouettes_ = false;              // silhouette_weight > 0 and the cameras known
   std::vector<double> colour_terms_;  // voxel i, blob j at i·blobs + j: ln π_j + ln N(c_i; ν_j, Λ_j), π with the outliers' share out
   double log_outlier_ = 0;
   std::vector<int> held_;  // pose entries the refinement leaves: the lean, while the appearance is the layout

@@ -218,6 +218,104 @@ TEST(PoseRefiner, ALimbSearchTakesBackAnArmAndALegFromTheCandidates) {
   for (int e = 0; e < truth.size(); ++e) EXPECT_DOUBLE_EQ(searched[e], truth[e]) << body.poseName(e);
 }
 
+// Four cameras 3 m from the subject, 1.5 m up, as the studio's.
+std::vector<Eigen::Vector3f> studioCameras(const Eigen::VectorXd& pose) {
+  std::vector<Eigen::Vector3f> centres;
+  for (int c = 0; c < 4; ++c) {
+    const double angle = M_PI / 4 + c * M_PI / 2;
+    centres.push_back(Eigen::Vector3f(static_cast<float>(pose[0] + 3 * std::cos(angle)), static_cast<float>(pose[1] + 3 * std::sin(angle)), 1.5f));
+  }
+  return centres;
+}
+
+// The share of the rays no blob meets, against a march along every ray: a ray is met when some
+// point of it, 1 mm apart from the camera to twice the voxel's distance, lies within the shell.
+TEST(PoseRefiner, TheSilhouettesRaysMissedAreThoseThatPassNoBlob) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
+  Eigen::VectorXd truth = body.restPose();
+  truth.head<4>() << 0.1, -0.2, 0.95, rng.uniform(-M_PI, M_PI);
+  constexpr int kVoxels = 200;
+  Voxels voxels = testing::drawBodyVoxels(body, appearance, truth, kVoxels, 0.05, rng);
+  voxels.camera_centres = studioCameras(truth);
+  RefineOptions options;
+  options.max_voxels = options.limb_voxels = kVoxels;  // every voxel's rays
+  options.silhouette_weight = 1;
+  const PoseRefiner refiner(body, appearance, voxels, options);
+  // The left arm down and the right leg forward: the rays through where they were are missed.
+  Eigen::VectorXd moved = truth;
+  moved[body.poseIndex("l_upper_arm.elevate")] = body.lowerBounds()[body.poseIndex("l_upper_arm.elevate")];
+  moved[body.poseIndex("r_thigh.flex")] = -1.0;
+  const auto marched = [&](const Eigen::VectorXd& pose) {
+    const std::vector<ColourBlob> blobs = appearance.place(body::forwardKinematics(body, pose));
+    std::vector<WhitenedGaussian3> whitened;
+    for (const ColourBlob& b : blobs) whitened.push_back(whiten(b.shape));
+    const double shell = options.silhouette_sigma * options.silhouette_sigma;
+    int missed = 0, rays = 0;
+    for (const Eigen::Vector3f& x : voxels.positions) {
+      for (const Eigen::Vector3f& c : voxels.camera_centres) {
+        const Eigen::Vector3d from = c.cast<double>(), along = (x - c).cast<double>();
+        const int steps = static_cast<int>(2 * along.norm() / 1e-3);
+        bool met = false;
+        for (int s = 0; s <= steps && !met; ++s) {
+          const Eigen::Vector3d point = from + (2.0 * s / steps) * along;
+          for (const WhitenedGaussian3& w : whitened) met = met || (w.whitening * (point - w.mean)).squaredNorm() <= shell;
+        }
+        missed += !met, ++rays;
+      }
+    }
+    return static_cast<double>(missed) / rays;
+  };
+  const double at_truth = refiner.silhouetteMiss(truth), at_moved = refiner.silhouetteMiss(moved);
+  // A ray grazing a shell may be met between two of the march's points: the march misses at most
+  // a few more.
+  EXPECT_NEAR(at_truth, marched(truth), 0.01);
+  EXPECT_NEAR(at_moved, marched(moved), 0.01);
+  EXPECT_LE(at_truth, marched(truth));
+  EXPECT_GT(at_moved, at_truth + 0.01);  // the moved limbs' rays (measured: 0.019–0.158 more, 200 runs)
+  EXPECT_DOUBLE_EQ(refiner.score(moved), refiner.logLikelihood(moved) - at_moved);
+}
+
+// With the silhouettes, a limb's choice (its own blobs' terms, the rays the other blobs leave) is
+// the one the whole score makes.
+TEST(PoseRefiner, ALimbSearchWithTheSilhouettesChoosesWhatTheWholeScoreChooses) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
+  const Eigen::VectorXd lower = body.lowerBounds(), upper = body.upperBounds();
+  const auto randomPose = [&] {
+    Eigen::VectorXd pose = body.restPose();
+    pose.head<4>() << 0.1, -0.2, 0.95, 0.4;
+    for (int e = body::kRootDofs; e < pose.size(); ++e) pose[e] = rng.uniform(lower[e], upper[e]);
+    return pose;
+  };
+  const Eigen::VectorXd truth = randomPose();
+  Voxels voxels = testing::drawBodyVoxels(body, appearance, truth, 1000, 0.05, rng);
+  voxels.camera_centres = studioCameras(truth);
+  RefineOptions options;
+  options.max_voxels = options.limb_voxels = 1000;
+  options.silhouette_weight = 5;  // large enough that the rays decide some limbs
+  const PoseRefiner refiner(body, appearance, voxels, options);
+  std::vector<Eigen::VectorXd> candidates;
+  for (int c = 0; c < 40; ++c) candidates.push_back(randomPose());
+  const Eigen::VectorXd start = randomPose();
+  Eigen::VectorXd expected = start;
+  for (const Limb& limb : limbs(body, appearance)) {
+    Eigen::VectorXd best = expected;
+    for (const Eigen::VectorXd& candidate : candidates) {
+      Eigen::VectorXd trial = expected;
+      for (const int e : limb.entries) trial[e] = candidate[e];
+      if (refiner.score(trial) > refiner.score(best)) best = trial;
+    }
+    expected = best;
+  }
+  ASSERT_NE(expected, start);
+  EXPECT_EQ(refiner.searchLimbs(start, candidates), expected);
+}
+
 TEST(PoseRefiner, NeedsVoxels) {
   const body::BodyModel& body = body::BodyModel::builtin();
   const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
