@@ -260,20 +260,26 @@ void PoseRefiner::meetRaysBlock(const Placed& placed, std::size_t begin, std::si
   const std::size_t cameras = cameras_.size(), blobs = placed.blobs.size();
   const double shell = options_.silhouette_sigma * options_.silhouette_sigma;
   if (with_pulls) sums.pulls.assign(blobs, Eigen::Vector3d::Zero()), sums.pulled.assign(blobs, 0.0);
-  std::vector<Eigen::Vector3d> u(blobs);
+  std::vector<Eigen::Vector3d> u(blobs);  // W_j (x − μ_j), worked out when first needed
+  std::vector<char> whitened(blobs);
+  std::size_t last_met = 0;  // neighbouring rays mostly pass the same blob: it is tried first
   for (std::size_t v = begin; v < end; ++v) {
     const Eigen::Vector3d& x = positions_[v * limb_stride_];
-    for (std::size_t j = 0; j < blobs; ++j) u[j] = placed.space[j].whitening * (x - placed.space[j].mean);
+    std::fill(whitened.begin(), whitened.end(), 0);
     for (std::size_t c = 0; c < cameras; ++c) {
       RayApproach nearest{INFINITY, 0};
       std::size_t best = 0;
-      for (std::size_t j = 0; j < blobs; ++j) {
+      for (std::size_t k = 0; k < blobs && nearest.distance2 > shell; ++k) {
+        const std::size_t j = (last_met + k) % blobs;
+        if (!whitened[j]) u[j] = placed.space[j].whitening * (x - placed.space[j].mean), whitened[j] = 1;
         const RayApproach r = approach(placed.whitened_cameras[j * cameras + c], u[j]);
         if (r.distance2 < nearest.distance2) nearest = r, best = j;
-        if (!with_pulls && nearest.distance2 <= shell) break;  // met: which blob meets it does not matter
       }
-      if (nearest.distance2 <= shell) continue;
-      ++sums.missed;
+      if (nearest.distance2 <= shell) {
+        last_met = best;
+        continue;
+      }
+      ++sums.missed;  // every blob was tried: `best` is the one the ray passes nearest
       if (!with_pulls) continue;
       sums.pulls[best] += cameras_[c] + nearest.at * (x - cameras_[c]);
       sums.pulled[best] += 1;
