@@ -319,28 +319,36 @@ double PoseRefiner::meetRays(const Placed& placed, std::vector<Eigen::Vector3d>*
 
 Eigen::VectorXd PoseRefiner::refine(Eigen::VectorXd pose, double* score) const {
   const body::PointFitter fitter(subject_, appearance_.centres());
-  // The current pose's blobs and E-step: its x̄_j, N_j and L.
-  struct Expected {
-    Placed placed;
+  // The current pose's blobs and E-step: its x̄_j, N_j and score; with the silhouettes' pulls,
+  // also x̄_j and N_j with the missed rays pulling (`pulled`).
+  struct Targets {
     std::vector<Eigen::Vector3d> means;
     std::vector<double> counts;
+  };
+  struct Expected {
+    Placed placed;
+    Targets voxels, pulled;
     double score = 0;
   };
+  const bool pulls = silhouettes_ && options_.silhouette_pull > 0;
   const auto expectAt = [&](const Eigen::VectorXd& q) {
     Expected e{place(q), {}, {}, 0};
-    e.score = expect(e.placed, &e.means, &e.counts);
-    if (silhouettes_) e.score -= options_.silhouette_weight * meetRays(e.placed, &e.means, &e.counts);
+    e.score = expect(e.placed, &e.voxels.means, &e.voxels.counts);
+    if (pulls) e.pulled = e.voxels;
+    if (silhouettes_)
+      e.score -= options_.silhouette_weight * meetRays(e.placed, pulls ? &e.pulled.means : nullptr, pulls ? &e.pulled.counts : nullptr);
     return e;
   };
   Expected current = expectAt(pose);
   const body::PoseBounds bounds = body::boundsHolding(subject_, pose, held_);  // the lean stays, with the layout
-  for (int round = 0; round < options_.rounds; ++round) {
+  // The M-step toward `toward`, stretched while the score grows; false when no step gains.
+  const auto stepToward = [&](const Targets& toward) {
     std::vector<Eigen::Vector3d> targets;
     std::vector<Eigen::Matrix3d> weights;
-    for (std::size_t j = 0; j < current.means.size(); ++j) {
+    for (std::size_t j = 0; j < toward.means.size(); ++j) {
       // A blob with no voxels has no say (its target would be where it already is).
-      targets.push_back(current.counts[j] > 0 ? current.means[j] : current.placed.blobs[j].shape.mean);
-      weights.push_back(std::sqrt(current.counts[j]) * current.placed.space[j].whitening);
+      targets.push_back(toward.counts[j] > 0 ? toward.means[j] : current.placed.blobs[j].shape.mean);
+      weights.push_back(std::sqrt(toward.counts[j]) * current.placed.space[j].whitening);
     }
     const Eigen::VectorXd step = fitter.solve(pose, targets, options_.steps, weights, held_) - pose;
     Eigen::VectorXd best = pose;
@@ -352,9 +360,16 @@ Eigen::VectorXd PoseRefiner::refine(Eigen::VectorXd pose, double* score) const {
       best = candidate;
       best_expected = std::move(e);
     }
-    if (!best_expected || best_expected->score <= current.score + 1e-6) break;  // converged: no step gains
+    if (!best_expected || best_expected->score <= current.score + 1e-6) return false;
     pose = best;
     current = std::move(*best_expected);
+    return true;
+  };
+  for (int round = 0; round < options_.rounds; ++round) {
+    // The pulled step first; when it does not gain (the rays can pull against the voxels), the
+    // voxels' own.
+    if (pulls && stepToward(current.pulled)) continue;
+    if (!stepToward(current.voxels)) break;  // converged: no step gains
   }
   if (score) *score = current.score;
   return pose;

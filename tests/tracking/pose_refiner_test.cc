@@ -316,6 +316,36 @@ TEST(PoseRefiner, ALimbSearchWithTheSilhouettesChoosesWhatTheWholeScoreChooses) 
   EXPECT_EQ(refiner.searchLimbs(start, candidates), expected);
 }
 
+// The missed rays pull, and the voxels still have their say (a pulled step that does not gain
+// gives way to the voxels' own): from an arm lowered or raised by 0.6 rad the refinement with
+// the silhouettes' pulls finds it, and the score it reports is score() at the pose it returns.
+TEST(PoseRefiner, WithTheSilhouettesPullingItStillFindsTheArm) {
+  PIROUETTE_FRESH_SEED(seed);
+  Rng rng(seed);
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
+  Eigen::VectorXd truth = body.restPose();  // the arms out
+  truth.head<4>() << 0.1, -0.2, 0.95, rng.uniform(-M_PI, M_PI);
+  Voxels voxels = testing::drawBodyVoxels(body, appearance, truth, 20000, 0.05, rng);
+  voxels.camera_centres = studioCameras(truth);
+  const int elevate = body.poseIndex("l_upper_arm.elevate");
+  Eigen::VectorXd start = truth;
+  start[elevate] += rng.uniform() < 0.5 ? -0.6 : 0.6;
+  RefineOptions options;
+  options.max_voxels = 20000;
+  options.rounds = 40;
+  options.silhouette_weight = 2;
+  options.silhouette_pull = 1;
+  const PoseRefiner refiner(body, appearance, voxels, options);
+  double reported = NAN;
+  const Eigen::VectorXd refined = refiner.refine(start, &reported);
+  EXPECT_DOUBLE_EQ(reported, refiner.score(refined));
+  // Measured over 60 runs each, |refined − truth|: 0.012 rad on average (at most 0.063) with the
+  // voxels alone, 0.024 (0.078) with the pulls: these voxels are Gaussian draws, and the rays
+  // through their tails beyond 2σ, missed at the truth too, pull a little.
+  EXPECT_NEAR(refined[elevate], truth[elevate], 0.12);
+}
+
 TEST(PoseRefiner, NeedsVoxels) {
   const body::BodyModel& body = body::BodyModel::builtin();
   const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
