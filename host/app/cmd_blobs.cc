@@ -145,7 +145,8 @@ struct Totals {
   double refine_shift_m = 0;                                  // Σ over frames of the joints' mean shift
   Eigen::Vector3d refine_offset_m = Eigen::Vector3d::Zero();  // Σ over frames of their mean offset
   int errors = 0;                                             // frames refined from a track's pose with ground truth
-  double error_given_m = 0, error_refined_m = 0;              // Σ over them of the joints' mean error
+  double error_given_m = 0, error_refined_m = 0;              // Σ over them of the points' mean error
+  double worst_given_m = 0, worst_refined_m = 0;              // Σ over them of the points' largest error
 };
 
 class BlobsRun {
@@ -195,8 +196,9 @@ class BlobsRun {
       fmt::print(" refine_joint_shift_mm_avg={:.1f} refine_offset_mm={:.1f},{:.1f},{:.1f}", totals_.refine_shift_m * 1e3 / totals_.refined,
                  offset.x(), offset.y(), offset.z());
       if (totals_.errors > 0)
-        fmt::print(" refine_truth_error_mm={:.1f}->{:.1f}", totals_.error_given_m * 1e3 / totals_.errors,
-                   totals_.error_refined_m * 1e3 / totals_.errors);
+        fmt::print(" refine_truth_error_mm={:.1f}->{:.1f} refine_truth_max_mm={:.1f}->{:.1f}", totals_.error_given_m * 1e3 / totals_.errors,
+                   totals_.error_refined_m * 1e3 / totals_.errors, totals_.worst_given_m * 1e3 / totals_.errors,
+                   totals_.worst_refined_m * 1e3 / totals_.errors);
     }
     fmt::print("\n");
   }
@@ -291,16 +293,23 @@ class BlobsRun {
     }
     Json result;
     if (const auto truth = truth_.find(frame); truth != truth_.end() && cli_.poses != "truth") {
-      // How far the given and the refined poses' joints are from the true ones (mean over joints).
+      // How far the given and the refined poses are from the true one: the mean and the largest
+      // distance over every segment's joint and end.
       const auto joints = body::forwardKinematics(subject_, truth->second);
-      double given_error = 0, refined_error = 0;
+      double given_error = 0, refined_error = 0, given_worst = 0, refined_worst = 0;
       for (std::size_t s = 0; s < joints.size(); ++s) {
-        given_error += (from[s].joint - joints[s].joint).norm() / static_cast<double>(joints.size());
-        refined_error += (to[s].joint - joints[s].joint).norm() / static_cast<double>(joints.size());
+        for (const auto& [f, t, w] : {std::tuple{from[s].joint, to[s].joint, joints[s].joint}, std::tuple{from[s].end, to[s].end, joints[s].end}}) {
+          const double g = (f - w).norm(), r = (t - w).norm();
+          given_error += g / static_cast<double>(2 * joints.size()), refined_error += r / static_cast<double>(2 * joints.size());
+          given_worst = std::max(given_worst, g), refined_worst = std::max(refined_worst, r);
+        }
       }
       result["error_given_m"] = given_error;
       result["error_refined_m"] = refined_error;
+      result["worst_given_m"] = given_worst;
+      result["worst_refined_m"] = refined_worst;
       totals_.error_given_m += given_error, totals_.error_refined_m += refined_error, ++totals_.errors;
+      totals_.worst_given_m += given_worst, totals_.worst_refined_m += refined_worst;
     }
     ++totals_.refined;
     totals_.refine_shift_m += shift;

@@ -86,9 +86,9 @@ struct RefineOptions {
   // Why: the voxels' L does not see a limb hidden in the hull's ghosts. At the tracked poses of CMU
   // 94_13 and 135_04 (seed 1, own appearance) L is above the truth's at 146 and 108 frames of
   // 150, but the truth misses fewer rays at 126 and 148 (2–5 % against 3–13 %).
-  double silhouette_weight = 0;
+  double silhouette_weight = 2;
   double silhouette_sigma = 2;
-  double silhouette_pull = 0;
+  double silhouette_pull = 1;
 };
 
 class PoseRefiner {

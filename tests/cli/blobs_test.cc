@@ -160,11 +160,12 @@ TEST_F(CliBlobs, RefiningTheGivenPosesFindsWhereTheLikelihoodPutsThem) {
 // Four cameras carve ghosts: volume every camera sees through the body but the body does not fill.
 // With --ghost-sigma the refinement takes the voxels its pose's own hull would have but its blobs
 // do not hold as such ghosts, and at the true poses it moves the joints less (on the studio's test
-// phrase, frames 0–9: 17.5 mm without, 8.7 with 1.75).
+// phrase, frames 0–9: 17.5 mm without, 8.7 with 1.75). The silhouettes' term is off here, as it
+// was when the rule was measured (with it, 14.8 and 11.9 mm).
 TEST_F(CliBlobs, TheGhostsOfThePosesOwnHullKeepTheRefinementNearerTheTruth) {
   const auto shift = [&](const std::string& ghost_sigma) {
     const fs::path out = dir_ / ("ghosts_" + ghost_sigma);
-    const auto result = runCli("blobs " + (dir_ / "seq").string() + " -o " + out.string() + " --frames 0:10 --refine --ghost-sigma " + ghost_sigma);
+    const auto result = runCli("blobs " + (dir_ / "seq").string() + " -o " + out.string() + " --frames 0:10 --refine --silhouette-weight 0 --ghost-sigma " + ghost_sigma);
     EXPECT_EQ(result.exit_code, 0) << result.err;
     const std::string key = "refine_joint_shift_mm_avg=";
     const std::size_t at = result.out.find(key);
@@ -173,6 +174,40 @@ TEST_F(CliBlobs, TheGhostsOfThePosesOwnHullKeepTheRefinementNearerTheTruth) {
   };
   const double plain = shift("0"), with_ghosts = shift("1.75");
   EXPECT_LT(with_ghosts, 0.7 * plain) << "without ghosts " << plain << " mm, with " << with_ghosts;
+}
+
+// Limbs the voxels alone do not bring back: the poses given with the left arm lowered 0.6 rad
+// and the right forearm bent 1 rad more. Refined from them, the pose comes nearer the truth with
+// the silhouettes' term (the rays through the arms' true place that no blob meets score and
+// pull) than on the voxels alone. Here (frames 20–24) the worst point is 249 mm off before, 91
+// after on the voxels alone, 69 with the silhouettes. On `make demo`'s test phrase, frames 20–39:
+// 249 → 103 and 71 (the mean 28.7 → 27.3 and 21.3 mm); the arm alone lowered or raised, or the
+// forearm alone bent, 96–104 against 69–73.
+TEST_F(CliBlobs, TheSilhouettesBringBackWhatTheVoxelsDoNot) {
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const int elevate = body.poseIndex("l_upper_arm.elevate"), flex = body.poseIndex("r_forearm.flex");
+  const fs::path wrong = wrongTrack("arm_track", [&](std::vector<double>& pose) { pose[elevate] -= 0.6, pose[flex] += 1.0; });
+  const fs::path learned = dir_ / "silhouettes_appearance";
+  const auto learning = runCli("blobs " + (dir_ / "seq").string() + " -o " + learned.string() + " --frames 0:8");
+  ASSERT_EQ(learning.exit_code, 0) << learning.err;
+  // The worst point's error, mm, averaged over the frames: given, then refined.
+  const auto worst = [&](const std::string& weight) {
+    const fs::path out = dir_ / ("silhouettes_" + weight);
+    const auto result = runCli("blobs " + (dir_ / "seq").string() + " -o " + out.string() + " --frames " + std::to_string(kEventFirst) +
+                               ":" + std::to_string(kEventEnd) + " --poses " + wrong.string() + " --appearance " +
+                               (learned / "appearance.txt").string() + " --refine --silhouette-weight " + weight);
+    EXPECT_EQ(result.exit_code, 0) << result.err;
+    const std::string key = "refine_truth_max_mm=";
+    const std::size_t at = result.out.find(key);
+    EXPECT_NE(at, std::string::npos) << result.out;
+    if (at == std::string::npos) return std::pair<double, double>(NAN, NAN);
+    return std::pair<double, double>(std::stod(result.out.substr(at + key.size())), std::stod(result.out.substr(result.out.find("->", at) + 2)));
+  };
+  const auto [given, voxels_alone] = worst("0");
+  const auto [given_again, with_silhouettes] = worst("2");
+  EXPECT_GT(given, 200.0);
+  EXPECT_EQ(given, given_again);
+  EXPECT_LT(with_silhouettes, 0.85 * voxels_alone) << "given " << given << " mm, voxels alone " << voxels_alone;
 }
 
 // The studio's shirt has short sleeves: each upper arm is blue at the shoulder, skin at the
