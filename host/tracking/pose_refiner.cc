@@ -252,6 +252,25 @@ void PoseRefiner::markMetRays(const Placed& placed, const std::vector<int>& blob
   }, kRayBlock);
 }
 
+std::size_t PoseRefiner::raysLeft(const Placed& placed, const std::vector<int>& blobs, const std::vector<char>& met,
+                                  const std::vector<std::size_t>& open) const {
+  const std::size_t cameras = cameras_.size();
+  const double shell = options_.silhouette_sigma * options_.silhouette_sigma;
+  std::size_t left = 0;
+  std::vector<char> ray(cameras);
+  for (const std::size_t v : open) {
+    std::copy(met.begin() + static_cast<std::ptrdiff_t>(v * cameras), met.begin() + static_cast<std::ptrdiff_t>((v + 1) * cameras), ray.begin());
+    const Eigen::Vector3d& x = positions_[v * limb_stride_];
+    for (const int j : blobs) {
+      const Eigen::Vector3d u = placed.space[j].whitening * (x - placed.space[j].mean);
+      for (std::size_t c = 0; c < cameras; ++c)
+        if (!ray[c]) ray[c] = approach(placed.whitened_cameras[j * cameras + c], u).distance2 <= shell;
+    }
+    left += static_cast<std::size_t>(std::count(ray.begin(), ray.end(), 0));
+  }
+  return left;
+}
+
 std::size_t PoseRefiner::rayVoxels() const { return (positions_.size() + limb_stride_ - 1) / limb_stride_; }
 
 // One block of silhouette voxels: its missed rays, and with `pulls` where on them (the point
@@ -429,12 +448,18 @@ Eigen::VectorXd PoseRefiner::searchLimbs(Eigen::VectorXd pose, const std::vector
     }, kExpectBlock);
     // The silhouettes' rays the blobs off the limb meet (the silhouette voxels are these voxels).
     std::vector<char> met_by_rest;
+    std::vector<std::size_t> open;  // the silhouette voxels with a ray the blobs off the limb leave
     if (silhouettes_) {
       std::vector<int> rest_blobs;
       for (std::size_t j = 0; j < blobs; ++j)
         if (!in_limb[j]) rest_blobs.push_back(static_cast<int>(j));
       met_by_rest.assign(voxels * cameras_.size(), 0);
       markMetRays(placed, rest_blobs, met_by_rest);
+      for (std::size_t v = 0; v < voxels; ++v) {
+        const auto ray = met_by_rest.begin() + static_cast<std::ptrdiff_t>(v * cameras_.size());
+        if (std::find(ray, ray + static_cast<std::ptrdiff_t>(cameras_.size()), 0) != ray + static_cast<std::ptrdiff_t>(cameras_.size()))
+          open.push_back(v);
+      }
     }
     // The candidates share the threads, each summed over its voxels in order: the choice does
     // not depend on the threads (and a tie keeps the first, the pose's own angles).
@@ -451,9 +476,7 @@ Eigen::VectorXd PoseRefiner::searchLimbs(Eigen::VectorXd pose, const std::vector
         }
         totals[c] = total;
         if (silhouettes_) {  // the score per voxel, as score()'s
-          std::vector<char> met = met_by_rest;
-          markMetRays(moved, limb.blobs, met);
-          const double missed = static_cast<double>(std::count(met.begin(), met.end(), 0)) / static_cast<double>(met.size());
+          const double missed = static_cast<double>(raysLeft(moved, limb.blobs, met_by_rest, open)) / static_cast<double>(met_by_rest.size());
           totals[c] = total / static_cast<double>(voxels) - options_.silhouette_weight * missed;
         }
       }

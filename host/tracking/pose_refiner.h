@@ -148,6 +148,10 @@ class PoseRefiner {
   double meetRays(const Placed& placed, std::vector<Eigen::Vector3d>* means, std::vector<double>* counts) const;
   // Marks in `met` the rays one of `blobs` meets (those marked already are not tested again).
   void markMetRays(const Placed& placed, const std::vector<int>& blobs, std::vector<char>& met) const;
+  // How many rays neither `met` marks nor one of `blobs` meets; `open` lists the silhouette
+  // voxels with a ray `met` does not mark.
+  std::size_t raysLeft(const Placed& placed, const std::vector<int>& blobs, const std::vector<char>& met,
+                       const std::vector<std::size_t>& open) const;
 
   const body::BodyModel& subject_;
   const vision::AppearanceModel& appearance_;
