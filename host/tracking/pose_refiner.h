@@ -83,9 +83,28 @@ struct RefineOptions {
   // of a search's refined starts go by it. With silhouette_pull, each missed ray also pulls the
   // blob it passes nearest toward its nearest point in the refinement's M-step, as that many of
   // the E-step's voxels would. 0: by L alone. Needs Voxels::camera_centres.
-  // Why: the voxels' L does not see a limb hidden in the hull's ghosts. At the tracked poses of CMU
-  // 94_13 and 135_04 (seed 1, own appearance) L is above the truth's at 146 and 108 frames of
-  // 150, but the truth misses fewer rays at 126 and 148 (2–5 % against 3–13 %).
+  // Why: the voxels' L does not see a limb hidden in the hull's ghosts or the torso. At the tracked
+  // poses of CMU 94_13 and 135_04 (seed 1, the run's own appearance, a tracker without this term)
+  // L is above the truth's at 146 and 108 frames of 150, but the truth misses fewer rays at 126
+  // and 148 (every 15th frame: 2–5 % against 3–13 %). It does not move the optimum nearer the
+  // truth (`blobs SEQ --frames 40:60 --refine` at the true poses: the joints shift 17.7 / 31.4 /
+  // 25.7 mm on 60_12 / 94_13 / 135_04 against 16.9 / 28.9 / 23.1 without it; the test phrase's
+  // frames 0–9 13.7 against 17.5); it brings wrong limbs back (tests/cli/blobs_test.cc).
+  // Measured (VLMM, 150 frames, seeds 1–6, average max-joint mm; 60_12 / 94_13 / 135_04 / the
+  // test phrase / the whole phrase):
+  //   without                      166.9 / 71.8 / 174.6 / 69.5 / 82.4
+  //   weight 2, pull 1 (defaults)  150.6 / 69.5 / 119.3 / 57.6 / 65.1 (135_04's kick kept at every seed)
+  //   weight 1, pull 1             164.0 / 70.5 / 135.9 / 58.4 / 68.5
+  //   weight 4, pull 1             174.9 / 71.5 / 203.1 / 56.4 / 64.2
+  //   weight 2, pull 2             156.6 / 68.8 / 149.0 / 56.1 / 66.7
+  //   weight 2, pull 1, a pulled step that did not gain ending the refinement (no fallback to the
+  //   voxels' step): 159.6 / 75.4 / 187.9 / 57.4 / 60.8; pull 2 so: 159.4 / 87.8 / 171.0 / 55.8 / 60.5
+  // Seeds 1–3 (without: 168.5 / 71.8 / 230.8 / 68.9): weight 4 without pulls 171.0 / 72.6 / 141.9
+  // / 67.0; weight 10 without pulls 239.7 / 72.8 / 176.4 / 66.3; weight 10 in the searches only
+  // 172.2 / 71.5 / 295.8 / 69.6. Pulling toward the ray's voxel rather than its nearest point, or
+  // pulling the blob nearest the voxel, tracked worse on the first seeds and was not finished.
+  // Cost: the estimate's median 8.5 → 10.1 ms a frame on 94_13 (seeds 1–3 side by side, 33.4–37.4
+  // fps → 30.9–33.9).
   double silhouette_weight = 2;
   double silhouette_sigma = 2;
   double silhouette_pull = 1;

@@ -145,6 +145,32 @@ TEST(PoseRefiner, TheLimbsAreTheArmsAndTheLegsWithTheirBlobs) {
   }
 }
 
+// The root placed as below, every joint angle drawn within its bounds.
+Eigen::VectorXd randomJointPose(const body::BodyModel& body, Rng& rng) {
+  const Eigen::VectorXd lower = body.lowerBounds(), upper = body.upperBounds();
+  Eigen::VectorXd pose = body.restPose();
+  pose.head<4>() << 0.1, -0.2, 0.95, 0.4;
+  for (int e = body::kRootDofs; e < pose.size(); ++e) pose[e] = rng.uniform(lower[e], upper[e]);
+  return pose;
+}
+
+// By brute force: each limb in turn takes the candidate's angles (or keeps its own) where the
+// whole pose's `score` is highest.
+template <typename Score>
+Eigen::VectorXd limbsByBruteForce(const body::BodyModel& body, const vision::AppearanceModel& appearance, Eigen::VectorXd pose,
+                                  const std::vector<Eigen::VectorXd>& candidates, Score score) {
+  for (const Limb& limb : limbs(body, appearance)) {
+    Eigen::VectorXd best = pose;
+    for (const Eigen::VectorXd& candidate : candidates) {
+      Eigen::VectorXd trial = pose;
+      for (const int e : limb.entries) trial[e] = candidate[e];
+      if (score(trial) > score(best)) best = trial;
+    }
+    pose = best;
+  }
+  return pose;
+}
+
 // A limb's choice made from its own blobs' terms on every k-th voxel is the one the whole
 // likelihood makes on those voxels.
 TEST(PoseRefiner, ALimbSearchChoosesWhatTheWholeLikelihoodChooses) {
@@ -152,13 +178,7 @@ TEST(PoseRefiner, ALimbSearchChoosesWhatTheWholeLikelihoodChooses) {
   Rng rng(seed);
   const body::BodyModel& body = body::BodyModel::builtin();
   const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
-  const Eigen::VectorXd lower = body.lowerBounds(), upper = body.upperBounds();
-  const auto randomPose = [&] {
-    Eigen::VectorXd pose = body.restPose();
-    pose.head<4>() << 0.1, -0.2, 0.95, 0.4;
-    for (int e = body::kRootDofs; e < pose.size(); ++e) pose[e] = rng.uniform(lower[e], upper[e]);
-    return pose;
-  };
+  const auto randomPose = [&] { return randomJointPose(body, rng); };
   // Every voxel four times in a row: the search, on every 4th, sees each once; searched on the
   // first quarter (a stride not applied) it would see a quarter of the body.
   constexpr int kUnique = 1000, kRepeats = 4;
@@ -176,17 +196,8 @@ TEST(PoseRefiner, ALimbSearchChoosesWhatTheWholeLikelihoodChooses) {
   std::vector<Eigen::VectorXd> candidates;
   for (int c = 0; c < 40; ++c) candidates.push_back(randomPose());
   const Eigen::VectorXd start = randomPose();
-  // By brute force: each limb in turn takes the candidate (or keeps its angles) whose whole-pose L is highest.
-  Eigen::VectorXd expected = start;
-  for (const Limb& limb : limbs(body, appearance)) {
-    Eigen::VectorXd best = expected;
-    for (const Eigen::VectorXd& candidate : candidates) {
-      Eigen::VectorXd trial = expected;
-      for (const int e : limb.entries) trial[e] = candidate[e];
-      if (whole.logLikelihood(trial) > whole.logLikelihood(best)) best = trial;
-    }
-    expected = best;
-  }
+  const Eigen::VectorXd expected =
+      limbsByBruteForce(body, appearance, start, candidates, [&](const Eigen::VectorXd& q) { return whole.logLikelihood(q); });
   ASSERT_NE(expected, start);  // some limb moved, or the test would show nothing
   EXPECT_EQ(searcher.searchLimbs(start, candidates), expected);
   EXPECT_EQ(searcher.searchLimbs(start, {}), start);
@@ -285,13 +296,7 @@ TEST(PoseRefiner, ALimbSearchWithTheSilhouettesChoosesWhatTheWholeScoreChooses) 
   Rng rng(seed);
   const body::BodyModel& body = body::BodyModel::builtin();
   const vision::AppearanceModel appearance = vision::AppearanceModel::fromLayout(body);
-  const Eigen::VectorXd lower = body.lowerBounds(), upper = body.upperBounds();
-  const auto randomPose = [&] {
-    Eigen::VectorXd pose = body.restPose();
-    pose.head<4>() << 0.1, -0.2, 0.95, 0.4;
-    for (int e = body::kRootDofs; e < pose.size(); ++e) pose[e] = rng.uniform(lower[e], upper[e]);
-    return pose;
-  };
+  const auto randomPose = [&] { return randomJointPose(body, rng); };
   const Eigen::VectorXd truth = randomPose();
   Voxels voxels = testing::drawBodyVoxels(body, appearance, truth, 1000, 0.05, rng);
   voxels.camera_centres = studioCameras(truth);
@@ -302,16 +307,8 @@ TEST(PoseRefiner, ALimbSearchWithTheSilhouettesChoosesWhatTheWholeScoreChooses) 
   std::vector<Eigen::VectorXd> candidates;
   for (int c = 0; c < 40; ++c) candidates.push_back(randomPose());
   const Eigen::VectorXd start = randomPose();
-  Eigen::VectorXd expected = start;
-  for (const Limb& limb : limbs(body, appearance)) {
-    Eigen::VectorXd best = expected;
-    for (const Eigen::VectorXd& candidate : candidates) {
-      Eigen::VectorXd trial = expected;
-      for (const int e : limb.entries) trial[e] = candidate[e];
-      if (refiner.score(trial) > refiner.score(best)) best = trial;
-    }
-    expected = best;
-  }
+  const Eigen::VectorXd expected =
+      limbsByBruteForce(body, appearance, start, candidates, [&](const Eigen::VectorXd& q) { return refiner.score(q); });
   ASSERT_NE(expected, start);
   EXPECT_EQ(refiner.searchLimbs(start, candidates), expected);
 }
