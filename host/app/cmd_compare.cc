@@ -29,6 +29,7 @@ struct CompareCli {
   double voxel = 0.02;
   double follow = TrackSessionOptions().follow;
   int seeds = 1;
+  bool refine = tracking::TrackerOptions().refine_estimate;
   bool force = false;
 };
 
@@ -98,6 +99,7 @@ void runCompare(const GlobalOptions& global, const CompareCli& cli) {
     options.tracker.filter = tracking::parseFilterKind(filter);
     options.tracker.particles = defaultParticles(options.tracker.filter);
     options.tracker.observation.voxel = cli.voxel;
+    options.tracker.refine_estimate = cli.refine;
     FilterRuns& runs = filters.emplace_back(FilterRuns{filter, options.tracker.particles, {}});
     for (int s = 0; s < cli.seeds; ++s) {
       options.tracker.seed = global.seed + static_cast<std::uint64_t>(s);
@@ -162,6 +164,9 @@ void addCompareCommand(CLI::App& app, const GlobalOptions& global) {
   compare->add_option("--seeds", cli->seeds, "Runs per filter, seeds --seed, --seed + 1, ...: the table gives their means and ranges")
       ->check(CLI::Range(1, 100))
       ->capture_default_str();
+  compare->add_flag("--refine,!--no-refine", cli->refine,
+                    "Refine every filter's estimate by articulated EM and move a tenth of its particles onto it (default); "
+                    "--no-refine: the estimates are the particles' weighted means, as in the paper");
   compare->add_flag("--force", cli->force, "Replace the files of an earlier comparison");
   compare->callback([cli, &global] { runCompare(global, *cli); });
 }

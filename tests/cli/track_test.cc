@@ -2,6 +2,7 @@
 // filmed in the studio, tracked with no ground truth, then scored against the ground truth.
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <regex>
 #include <sstream>
 
@@ -259,6 +260,26 @@ TEST_F(CliTrack, CompareWithSeveralSeedsAveragesTheRunsOfEachSeed) {
                           (dir_ / "bad_compare").string() + " --seeds 0");
   EXPECT_NE(bad.exit_code, 0);
   EXPECT_NE(bad.err.find("--seeds"), std::string::npos) << bad.err;
+}
+
+// compare --no-refine runs the filters as `track --no-refine` does (the paper's weighted-mean
+// estimates): the VLMM run's joints are that track's to the digit, and not the refined one's.
+TEST_F(CliTrack, CompareWithoutRefinementRunsEachFilterAsTrackDoes) {
+  const std::string d = dir_.string();
+  const auto readAll = [](const std::filesystem::path& path) {
+    std::ifstream in(path);
+    return std::string(std::istreambuf_iterator<char>(in), {});
+  };
+  const auto compared = runCli("compare " + d + "/seq --model " + d + "/model.motion -o " + d + "/compare_plain --frames 0:3 --no-refine");
+  ASSERT_EQ(compared.exit_code, 0) << compared.err;
+  const auto plain = runCli("track " + d + "/seq --model " + d + "/model.motion -o " + d + "/track_plain --frames 0:3 --no-refine");
+  ASSERT_EQ(plain.exit_code, 0) << plain.err;
+  const auto refined = runCli("track " + d + "/seq --model " + d + "/model.motion -o " + d + "/track_refined --frames 0:3");
+  ASSERT_EQ(refined.exit_code, 0) << refined.err;
+  const std::string joints = readAll(dir_ / "compare_plain" / "vlmm" / "joints3d.csv");
+  ASSERT_FALSE(joints.empty());
+  EXPECT_EQ(joints, readAll(dir_ / "track_plain" / "joints3d.csv"));
+  EXPECT_NE(joints, readAll(dir_ / "track_refined" / "joints3d.csv"));
 }
 
 TEST_F(CliTrack, BadInputsAreClearErrors) {
