@@ -131,9 +131,10 @@ class PoseRefiner {
   Eigen::VectorXd searchLimbs(Eigen::VectorXd pose, const std::vector<Eigen::VectorXd>& candidates) const;
   // L(q) per voxel used.
   double logLikelihood(const Eigen::VectorXd& pose) const;
-  // The share of the silhouettes' rays (RefineOptions::silhouette_weight) no blob meets at q.
+  // The share of the silhouettes' rays (RefineOptions::silhouette_weight) no blob meets at q; 0
+  // when the refiner has no cameras (none given, or silhouette_weight and ghost_sigma both 0).
   double silhouetteMiss(const Eigen::VectorXd& pose) const;
-  // L(q) − silhouette_weight · silhouetteMiss(q).
+  // L(q) − silhouette_weight · silhouetteMiss(q) (L with silhouette_weight 0).
   double score(const Eigen::VectorXd& pose) const;
 
  private:
