@@ -227,7 +227,11 @@ TEST(BlobObserver, AFrameFitsLevelsAreTheDocumentedOnes) {
 // truth on every voxel, 1.21 cm on the coarse schedule (at worst 0.70 cm more; the worst blob
 // 2.4 against 4.6 cm: a blob of ~40 voxels moves ~σ/√40 ≈ 0.8 cm with the sample it is fitted
 // to, and one iteration on every voxel does not take all of that back), L/N at most 0.015 lower,
-// D_KL(F‖G) at most 0.11 higher.
+// D_KL(F‖G) at most 0.11 higher. Over 1000 seeds: |ΔL/N| at most 0.018, |ΔD_KL| 0.11 at the 99th
+// percentile and 0.16 at most (one CI run's seed, PIROUETTE_TEST_SEED=9817525781827010296: 0.25),
+// the worst blob 5.6 cm at the 99th percentile and 7.2 at most (7.4 in a run of 600), the mean
+// error 1.8 cm at most and at most 0.9 cm more than on every voxel: the bounds below leave room
+// for that tail (0.2 and 7 cm failed about one run in 200; these, one run in 2500).
 TEST(BlobObserver, AFrameFitOnCoarseVoxelsFirstLandsNearTheTruthAsTheFitOnEveryVoxelDoes) {
   PIROUETTE_FRESH_SEED(seed);
   Rng rng(seed);
@@ -249,18 +253,18 @@ TEST(BlobObserver, AFrameFitOnCoarseVoxelsFirstLandsNearTheTruthAsTheFitOnEveryV
   EXPECT_EQ(expected.hypothesis, 1);
   EXPECT_EQ(actual.hypothesis, expected.hypothesis);
   EXPECT_NEAR(actual.log_likelihood, expected.log_likelihood, 0.03);
-  EXPECT_NEAR(actual.divergence, expected.divergence, 0.2);
+  EXPECT_NEAR(actual.divergence, expected.divergence, 0.3);
   const std::vector<ColourBlob> truth = scene.appearance.place(body::forwardKinematics(scene.body, scene.truth));
   ASSERT_EQ(actual.blobs.size(), truth.size());
   ASSERT_EQ(expected.blobs.size(), truth.size());
   double whole_error = 0, coarse_error = 0;
   for (std::size_t j = 0; j < truth.size(); ++j) {
     const double error = (actual.blobs[j].shape.mean - truth[j].shape.mean).norm();
-    EXPECT_LT(error, 0.07) << "blob " << j;
+    EXPECT_LT(error, 0.09) << "blob " << j;
     coarse_error += error / static_cast<double>(truth.size());
     whole_error += (expected.blobs[j].shape.mean - truth[j].shape.mean).norm() / static_cast<double>(truth.size());
   }
-  EXPECT_LT(coarse_error, 0.02);
+  EXPECT_LT(coarse_error, 0.025);
   EXPECT_LT(coarse_error, whole_error + 0.012);
 }
 
