@@ -38,6 +38,8 @@ Propagator::Propagator(const motion::MotionModel& model, const body::BodyModel& 
 void Propagator::checkOptions(const PropagationOptions& options) {
   // boundedLogWeight's bound needs the density's exponent ≥ 0 (NaN fails too).
   if (!(options.density_exponent >= 0)) throw Error(fmt::format("the density exponent must be ≥ 0, not {}", options.density_exponent));
+  if (!(options.velocity_pull >= 0 && options.velocity_pull <= 1))
+    throw Error(fmt::format("the velocity pull must be in [0, 1], not {}", options.velocity_pull));
 }
 
 double Propagator::boundedLogWeight(int cluster, const Eigen::VectorXd& feature, double log_prior, double floor) const {
@@ -60,6 +62,11 @@ double Propagator::transitionPrior(int state, int cluster, int next) const {
   if (next == cluster) return stay;
   const double leave = std::max(1.0 - model_.vlmm.probability(state, cluster), 1e-12);
   return (1.0 - stay) * model_.vlmm.probability(state, next) / leave;
+}
+
+Eigen::VectorXd Propagator::expectedVelocity(int cluster, const Eigen::Ref<const Eigen::VectorXd>& angles) const {
+  const Eigen::VectorXd& mean = model_.clusters[cluster].mean;
+  return mean.tail(joints_) + velocity_gain_[cluster] * (angles - mean.head(joints_));
 }
 
 void Propagator::clampAngles(Eigen::VectorXd& feature) const {
@@ -97,6 +104,7 @@ void Propagator::propagate(Particle& particle, Rng& rng) const {
     const Eigen::VectorXd noise = model_.clusters[next].sqrt_cov * standardNormal(model_.dimension(), rng);
     auto angles = particle.feature.head(joints_);
     auto velocities = particle.feature.tail(joints_);
+    if (options_.velocity_pull > 0) velocities += options_.velocity_pull * (expectedVelocity(next, angles) - velocities);
     velocities += options_.attenuation * noise.tail(joints_);
     angles += velocities + options_.attenuation * noise.head(joints_);
   } else if (options_.redraw_pose_on_switch) {
@@ -104,11 +112,9 @@ void Propagator::propagate(Particle& particle, Rng& rng) const {
     particle.state = model_.vlmm.next(particle.state, next);
     particle.cluster = next;
   } else {
-    const Eigen::VectorXd& mean = model_.clusters[next].mean;
     auto angles = particle.feature.head(joints_);
     auto velocities = particle.feature.tail(joints_);
-    velocities = mean.tail(joints_) + velocity_gain_[next] * (angles - mean.head(joints_)) +
-                 velocity_factor_[next] * standardNormal(joints_, rng);
+    velocities = expectedVelocity(next, angles) + velocity_factor_[next] * standardNormal(joints_, rng);
     const Eigen::VectorXd noise = model_.clusters[next].sqrt_cov * standardNormal(model_.dimension(), rng);
     angles += velocities + options_.attenuation * noise.head(joints_);
     particle.state = model_.vlmm.next(particle.state, next);

@@ -8,7 +8,8 @@
 //     q — the current one with its stay probability, the others with (1 − stay)·γ(q,k')/(1 −
 //     γ(q,k)) (motion_model.h explains the run-collapsed VLMM); "allows" = P(k'|q) at least
 //     `min_transition` of the likeliest way out, so a particle weighs a handful, not all;
-//   - same cluster: eq. 3, ẋ += λ·dẋ, x += ẋ + λ·dx with (dx, dẋ) = √Σ_k·N(0, I);
+//   - same cluster: eq. 3, ẋ += λ·dẋ, x += ẋ + λ·dx with (dx, dẋ) = √Σ_k·N(0, I) — with ẋ
+//     first moved the share β (velocity_pull, ours; 0: the paper) toward E[ẋ | x] in cluster k;
 //   - new cluster: q advanced by τ(q, k'); the velocities drawn from N(ẋ; μ_k', Σ_k' | x), the
 //     new cluster's velocities given the particle's angles, and the angles stepped by them
 //     (the paper re-samples the whole of X from N(μ_k', Σ_k'): redraw_pose_on_switch);
@@ -50,6 +51,18 @@ struct PropagationOptions {
   // 60_12, a redrawn pose throws away the tracked one — the error rose from ~90 to ~250 mm on
   // the frame after each recovery.
   bool redraw_pose_on_switch = false;
+  // β: inside a cluster, the velocities move this share of the way toward the cluster's mean
+  // velocity at the particle's angles, E[ẋ | x] = μ_ẋ + Σ_ẋx Σ_xx⁻¹ (x − μ_x) — the local linear
+  // vector field the cluster's Gaussian holds — before eq. 3's noise. 0: eq. 3 as published,
+  // where a particle keeps its velocity until the noise or a cluster change alters it. Measured
+  // (the refined tracker, 150 frames, seeds 1–6, average max-joint mm; 0 → 0.5): CMU 60_12 150.6
+  // → 144.3, 135_04 119.3 → 104.0 (every seed 100–106 mm, against 105–141), 94_13 69.5 → 70.1,
+  // the test phrase 57.6 → 57.7, the whole phrase (seeds 1–3) 63.2 → 64.0. Seeds 1–3 at 0.3, 0.7,
+  // 1: 60_12 141.4, 131.6, 136.5 (0.5: 138.7); 135_04 109.9, 105.5, 122.8 (102.9); but 0.7 lost
+  // the kick at seed 4 (390 mm) and the whole phrase gave 65.9; with λ 0.2, 0.3 and 0.5 gave
+  // 60_12 138.7 and 139.2, 135_04 115.0 and 108.5. Moving the particles set onto
+  // the estimate to its change since the last frame instead was worse (60_12 169.8, 135_04 206.7).
+  double velocity_pull = 0.5;
 };
 
 class Propagator {
@@ -84,6 +97,8 @@ class Propagator {
 
  private:
   void clampAngles(Eigen::VectorXd& feature) const;
+  // E[ẋ | x] in `cluster`: its Gaussian's mean velocity at the given angles.
+  Eigen::VectorXd expectedVelocity(int cluster, const Eigen::Ref<const Eigen::VectorXd>& angles) const;
   static void checkOptions(const PropagationOptions& options);  // throws Error for options it cannot use
   // Eq. 2's log weight of `cluster`, exponent · ln N(X; μ_k, Σ_k) + ln P(k|q), or −∞ once it is
   // known to lie below `floor`: ½|z|² only grows as z = L⁻¹(X − μ)'s rows are added, so the

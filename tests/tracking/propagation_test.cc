@@ -10,6 +10,7 @@
 #include <gtest/gtest.h>
 
 #include "body/body_model.h"
+#include "core/error.h"
 #include "support/test_seed.h"
 #include "tracking/resample.h"
 
@@ -74,6 +75,7 @@ TEST(Propagation, OneClusterWithoutNoiseIsConstantVelocity) {
   model.clusters[0].sqrt_cov.setZero();  // no noise from eq. 3
   PropagationOptions options;
   options.position_noise = options.rotation_noise = 0;
+  options.velocity_pull = 0;  // eq. 3 as published
   const Propagator propagator(model, body, options);
   Particle particle;
   particle.feature = midRange(body);
@@ -87,6 +89,43 @@ TEST(Propagation, OneClusterWithoutNoiseIsConstantVelocity) {
   EXPECT_EQ(particle.feature.tail(j), start.feature.tail(j));
   EXPECT_EQ(particle.global, start.global);
   EXPECT_EQ(particle.cluster, 0);
+}
+
+// The velocity pull β: inside a cluster ẋ moves the share β toward E[ẋ | x], here the closed
+// form of a correlated pair (x₀, ẋ₀), E[ẋ₀ | x₀] = μ_ẋ₀ + ρ·(σ_ẋ/σ_x)·(x₀ − μ_x₀); the other
+// velocities' conditional means are their cluster means.
+TEST(Propagation, TheVelocityPullMovesVelocitiesTowardTheClustersAtTheAngles) {
+  const body::BodyModel& body = body::BodyModel::builtin();
+  const int j = static_cast<int>(body.dofs().size());
+  const double sd = 0.1, rho = 0.6, velocity_sd = 0.02;
+  Eigen::VectorXd mean = midRange(body);
+  mean.tail(j).setConstant(0.002);
+  motion::MotionModel model = handModel({mean}, sd, 1.0, {0, 0, 0, 0});
+  motion::Cluster& cluster = model.clusters[0];
+  cluster.cov.bottomRightCorner(j, j) *= (velocity_sd / sd) * (velocity_sd / sd);
+  cluster.cov(0, j) = cluster.cov(j, 0) = rho * sd * velocity_sd;
+  cluster.sqrt_cov.setZero();  // no noise from eq. 3: the pull alone
+  Particle start;
+  start.feature = mean;
+  start.feature[0] += 0.15;
+  start.feature.tail(j) = Eigen::VectorXd::LinSpaced(j, -0.004, 0.004);
+  Eigen::VectorXd expected_velocity = mean.tail(j);
+  expected_velocity[0] += rho * (velocity_sd / sd) * 0.15;
+  for (const double pull : {0.0, 0.5, 1.0}) {
+    PropagationOptions options;
+    options.position_noise = options.rotation_noise = 0;
+    options.velocity_pull = pull;
+    const Propagator propagator(model, body, options);
+    Particle particle = start;
+    Rng rng(1);
+    propagator.propagate(particle, rng);
+    const Eigen::VectorXd velocity = start.feature.tail(j) + pull * (expected_velocity - start.feature.tail(j));
+    EXPECT_LT((particle.feature.tail(j) - velocity).cwiseAbs().maxCoeff(), 1e-12) << "pull " << pull;
+    EXPECT_LT((particle.feature.head(j) - (start.feature.head(j) + velocity)).cwiseAbs().maxCoeff(), 1e-12) << "pull " << pull;
+  }
+  PropagationOptions out_of_range;
+  out_of_range.velocity_pull = 1.5;
+  EXPECT_THROW(Propagator(model, body, out_of_range), Error);
 }
 
 TEST(Propagation, AnglesStayInsideTheJointBounds) {
