@@ -30,6 +30,7 @@ struct CompareCli {
   double follow = TrackSessionOptions().follow;
   int seeds = 1;
   bool refine = tracking::TrackerOptions().refine_estimate;
+  tracking::PropagationOptions propagation;  // --attenuation, --density-exponent, --velocity-pull
   bool force = false;
 };
 
@@ -100,6 +101,7 @@ void runCompare(const GlobalOptions& global, const CompareCli& cli) {
     options.tracker.particles = defaultParticles(options.tracker.filter);
     options.tracker.observation.voxel = cli.voxel;
     options.tracker.refine_estimate = cli.refine;
+    options.tracker.propagation = cli.propagation;
     FilterRuns& runs = filters.emplace_back(FilterRuns{filter, options.tracker.particles, {}});
     for (int s = 0; s < cli.seeds; ++s) {
       options.tracker.seed = global.seed + static_cast<std::uint64_t>(s);
@@ -167,6 +169,7 @@ void addCompareCommand(CLI::App& app, const GlobalOptions& global) {
   compare->add_flag("--refine,!--no-refine", cli->refine,
                     "Refine every filter's estimate by articulated EM and move a tenth of its particles onto it (default); "
                     "--no-refine: the estimates are the particles' weighted means, as in the paper");
+  addPropagationOptions(compare, cli->propagation);
   compare->add_flag("--force", cli->force, "Replace the files of an earlier comparison");
   compare->callback([cli, &global] { runCompare(global, *cli); });
 }

@@ -50,6 +50,7 @@ struct TrackCli {
   bool limb_search = tracking::TrackerOptions().limb_search;
   std::string refine_geometry = tracking::TrackerOptions().refine_layout_geometry ? "layout" : "learned";
   tracking::RefineOptions refine_options;  // --ghost-sigma, --silhouette-*
+  tracking::PropagationOptions propagation;  // --attenuation, --density-exponent, --velocity-pull
   bool force = false;
   // --live
   std::vector<std::string> live;
@@ -87,6 +88,7 @@ TrackSessionOptions sessionOptions(const GlobalOptions& global, const TrackCli& 
   options.tracker.limb_search = cli.limb_search;
   options.tracker.refine_layout_geometry = cli.refine_geometry == "layout";
   options.tracker.refine = cli.refine_options;
+  options.tracker.propagation = cli.propagation;
   options.tracker.seed = global.seed;
   return options;
 }
@@ -296,6 +298,7 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
       ->check(CLI::IsMember({"layout", "learned"}))
       ->capture_default_str();
   addRefineOptions(track, cli->refine_options);
+  addPropagationOptions(track, cli->propagation);
   track->add_option("--appearance", cli->appearance, "Start from this appearance model instead of learning one");
   track->add_flag("--force", cli->force, "Replace the track files in a non-empty output folder");
   track->add_option("--live", cli->live, "Track these sources as they come, one per camera of --calib: /dev/videoN or an index, a video, an image folder")

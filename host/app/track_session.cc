@@ -268,4 +268,22 @@ void addRefineOptions(CLI::App* command, tracking::RefineOptions& refine) {
       ->capture_default_str();
 }
 
+void addPropagationOptions(CLI::App* command, tracking::PropagationOptions& propagation) {
+  command->add_option("--attenuation", propagation.attenuation, "VLMM filter: λ of eq. 3, the share of a cluster's spread its noise has")
+      ->check(CLI::Range(0.0, 10.0))
+      ->capture_default_str();
+  command
+      ->add_option("--density-exponent", propagation.density_exponent,
+                   "VLMM filter: the exponent on N(X; μ_k, Σ_k) in eq. 2 (1: the paper; toward 0 the VLMM's prediction chooses the "
+                   "next cluster)")
+      ->check(CLI::Range(0.0, 1.0))
+      ->capture_default_str();
+  command
+      ->add_option("--velocity-pull", propagation.velocity_pull,
+                   "VLMM filter: inside a cluster the velocities move this share of the way toward the cluster's mean velocity at "
+                   "the particle's angles before eq. 3's noise (0: eq. 3 as published)")
+      ->check(CLI::Range(0.0, 1.0))
+      ->capture_default_str();
+}
+
 }  // namespace pirouette::app

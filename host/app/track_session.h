@@ -50,6 +50,9 @@ void addCoarseFitOptions(CLI::App* command, int& coarse_stride, int& coarse_iter
 // --ghost-sigma and --silhouette-weight, -sigma, -pull (tracking::RefineOptions), for the
 // commands that refine poses.
 void addRefineOptions(CLI::App* command, tracking::RefineOptions& refine);
+// --attenuation, --density-exponent and --velocity-pull (tracking::PropagationOptions), for the
+// commands that track with the behaviour model.
+void addPropagationOptions(CLI::App* command, tracking::PropagationOptions& propagation);
 
 // The subject's proportions: FOLDER/meta.json's "subject" segments when present (what a
 // calibration session would measure), else the built-in body model.

@@ -263,22 +263,27 @@ TEST_F(CliTrack, CompareWithSeveralSeedsAveragesTheRunsOfEachSeed) {
 }
 
 // compare --no-refine runs the filters as `track --no-refine` does (the paper's weighted-mean
-// estimates): the VLMM run's joints are that track's to the digit, and not the refined one's.
+// estimates), with the propagation options given: the VLMM run's joints are that track's to the
+// digit, and not the refined one's nor those of the default velocity pull.
 TEST_F(CliTrack, CompareWithoutRefinementRunsEachFilterAsTrackDoes) {
   const std::string d = dir_.string();
   const auto readAll = [](const std::filesystem::path& path) {
     std::ifstream in(path);
     return std::string(std::istreambuf_iterator<char>(in), {});
   };
-  const auto compared = runCli("compare " + d + "/seq --model " + d + "/model.motion -o " + d + "/compare_plain --frames 0:3 --no-refine");
+  const std::string plain_options = " --frames 0:3 --no-refine --velocity-pull 0";
+  const auto compared = runCli("compare " + d + "/seq --model " + d + "/model.motion -o " + d + "/compare_plain" + plain_options);
   ASSERT_EQ(compared.exit_code, 0) << compared.err;
-  const auto plain = runCli("track " + d + "/seq --model " + d + "/model.motion -o " + d + "/track_plain --frames 0:3 --no-refine");
+  const auto plain = runCli("track " + d + "/seq --model " + d + "/model.motion -o " + d + "/track_plain" + plain_options);
   ASSERT_EQ(plain.exit_code, 0) << plain.err;
+  const auto pulled = runCli("track " + d + "/seq --model " + d + "/model.motion -o " + d + "/track_pulled --frames 0:3 --no-refine");
+  ASSERT_EQ(pulled.exit_code, 0) << pulled.err;
   const auto refined = runCli("track " + d + "/seq --model " + d + "/model.motion -o " + d + "/track_refined --frames 0:3");
   ASSERT_EQ(refined.exit_code, 0) << refined.err;
   const std::string joints = readAll(dir_ / "compare_plain" / "vlmm" / "joints3d.csv");
   ASSERT_FALSE(joints.empty());
   EXPECT_EQ(joints, readAll(dir_ / "track_plain" / "joints3d.csv"));
+  EXPECT_NE(joints, readAll(dir_ / "track_pulled" / "joints3d.csv"));
   EXPECT_NE(joints, readAll(dir_ / "track_refined" / "joints3d.csv"));
 }
 
@@ -293,6 +298,10 @@ TEST_F(CliTrack, BadInputsAreClearErrors) {
   bad = runCli("track " + d + "/seq --model " + d + "/model.motion -o " + d + "/bad --frames 70:80");
   EXPECT_EQ(bad.exit_code, 1);
   EXPECT_NE(bad.err.find("--frames 70:80"), std::string::npos) << bad.err;
+  EXPECT_FALSE(std::filesystem::exists(dir_ / "bad" / "track.jsonl"));
+  bad = runCli("track " + d + "/seq --model " + d + "/model.motion -o " + d + "/bad --velocity-pull 2");
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_NE(bad.err.find("--velocity-pull"), std::string::npos) << bad.err;
   EXPECT_FALSE(std::filesystem::exists(dir_ / "bad" / "track.jsonl"));
 }
 
