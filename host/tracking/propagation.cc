@@ -64,7 +64,7 @@ double Propagator::transitionPrior(int state, int cluster, int next) const {
   return (1.0 - stay) * model_.vlmm.probability(state, next) / leave;
 }
 
-Eigen::VectorXd Propagator::expectedVelocity(int cluster, const Eigen::Ref<const Eigen::VectorXd>& angles) const {
+Propagator::Velocity Propagator::expectedVelocity(int cluster, const Eigen::Ref<const Eigen::VectorXd>& angles) const {
   const Eigen::VectorXd& mean = model_.clusters[cluster].mean;
   return mean.tail(joints_) + velocity_gain_[cluster] * (angles - mean.head(joints_));
 }

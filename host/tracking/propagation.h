@@ -56,12 +56,13 @@ struct PropagationOptions {
   // vector field the cluster's Gaussian holds — before eq. 3's noise. 0: eq. 3 as published,
   // where a particle keeps its velocity until the noise or a cluster change alters it. Measured
   // (the refined tracker, 150 frames, seeds 1–6, average max-joint mm; 0 → 0.5): CMU 60_12 150.6
-  // → 144.3, 135_04 119.3 → 104.0 (every seed 100–106 mm, against 105–141), 94_13 69.5 → 70.1,
+  // → 144.3, 135_04 119.3 → 104.0 (every seed 100–106 mm, against 105–141), 94_13 69.5 → 70.0,
   // the test phrase 57.6 → 57.7, the whole phrase (seeds 1–3) 63.2 → 64.0. Seeds 1–3 at 0.3, 0.7,
   // 1: 60_12 141.4, 131.6, 136.5 (0.5: 138.7); 135_04 109.9, 105.5, 122.8 (102.9); but 0.7 lost
-  // the kick at seed 4 (390 mm) and the whole phrase gave 65.9; with λ 0.2, 0.3 and 0.5 gave
-  // 60_12 138.7 and 139.2, 135_04 115.0 and 108.5. Moving the particles set onto
-  // the estimate to its change since the last frame instead was worse (60_12 169.8, 135_04 206.7).
+  // the kick at seed 4 (390 mm) and the whole phrase gave 65.9. With λ 0.2, pulls 0.3 and 0.5
+  // gave 60_12 138.7 and 139.2, 135_04 115.0 and 108.5. Giving the particles moved onto the
+  // estimate its change since the last frame as their velocities instead was worse (60_12 169.8,
+  // 135_04 206.7).
   double velocity_pull = 0.5;
 };
 
@@ -97,8 +98,6 @@ class Propagator {
 
  private:
   void clampAngles(Eigen::VectorXd& feature) const;
-  // E[ẋ | x] in `cluster`: its Gaussian's mean velocity at the given angles.
-  Eigen::VectorXd expectedVelocity(int cluster, const Eigen::Ref<const Eigen::VectorXd>& angles) const;
   static void checkOptions(const PropagationOptions& options);  // throws Error for options it cannot use
   // Eq. 2's log weight of `cluster`, exponent · ln N(X; μ_k, Σ_k) + ln P(k|q), or −∞ once it is
   // known to lie below `floor`: ½|z|² only grows as z = L⁻¹(X − μ)'s rows are added, so the
@@ -112,6 +111,10 @@ class Propagator {
   static constexpr double kNegligibleLogWeight = 40;
   static constexpr int kWeightRowBlock = 8;
   static constexpr int kMaxFeature = 128;
+  // E[ẋ | x] in `cluster`: its Gaussian's mean velocity at the given angles (on the stack: it is
+  // taken for every particle every frame).
+  using Velocity = Eigen::Matrix<double, Eigen::Dynamic, 1, 0, kMaxFeature / 2, 1>;
+  Velocity expectedVelocity(int cluster, const Eigen::Ref<const Eigen::VectorXd>& angles) const;
 
   const motion::MotionModel& model_;
   PropagationOptions options_;
