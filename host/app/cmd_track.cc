@@ -46,6 +46,8 @@ struct TrackCli {
   int search_stride = tracking::ObserverOptions().search_stride;
   int search_starts_stride = tracking::ObserverOptions().search_starts_stride;
   int search_refine = tracking::TrackerOptions().refine_starts;
+  double max_divergence = tracking::ObserverOptions().max_divergence;
+  double lost_gain = tracking::ObserverOptions().lost_gain;
   bool refine = tracking::TrackerOptions().refine_estimate;
   bool limb_search = tracking::TrackerOptions().limb_search;
   std::string refine_geometry = tracking::TrackerOptions().refine_layout_geometry ? "layout" : "learned";
@@ -84,6 +86,8 @@ TrackSessionOptions sessionOptions(const GlobalOptions& global, const TrackCli& 
   options.tracker.observation.search_stride = cli.search_stride;
   options.tracker.observation.search_starts_stride = cli.search_starts_stride;
   options.tracker.refine_starts = cli.search_refine;
+  options.tracker.observation.max_divergence = cli.max_divergence;
+  options.tracker.observation.lost_gain = cli.lost_gain;
   options.tracker.refine_estimate = cli.refine;
   options.tracker.limb_search = cli.limb_search;
   options.tracker.refine_layout_geometry = cli.refine_geometry == "layout";
@@ -264,6 +268,16 @@ void addTrackCommand(CLI::App& app, const GlobalOptions& global) {
   addCoarseFitOptions(track, cli->coarse_stride, cli->coarse_iterations);
   track->add_option("--hypotheses", cli->hypotheses, "Blob EM starts per frame: the last estimate and the clusters the VLMM predicts next")
       ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  track->add_option("--max-divergence", cli->max_divergence,
+                    "Failure test: a frame is lost when its chosen start's D_KL(F||G) is above this (blob EM had to pull every start "
+                    "this far)")
+      ->check(CLI::PositiveNumber)
+      ->capture_default_str();
+  track->add_option("--lost-gain", cli->lost_gain,
+                    "Failure test: a frame is lost when its blob mixture explains the voxels less than this much better than one "
+                    "Gaussian (nats per voxel)")
+      ->check(CLI::Range(0.0, 100.0))
       ->capture_default_str();
   track->add_option("--search-keep", cli->search_keep,
                     "Searches (frame 0, lost frames): fit every start --search-prune-after EM iterations, then only the best K (0: every start all the way)")

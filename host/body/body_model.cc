@@ -91,6 +91,9 @@ BodyModel BodyModel::parse(std::string_view text, const std::string& source_name
     }
   }
   if (model.segments_.empty()) throw fileError(source_name, 1, "no segments");
+  model.measured_blobs_ = model.blobs_;
+  for (const Segment& segment : model.segments_) model.measured_bones_.push_back(segment.bone.norm());
+  model.measured_size_ = model.size();
   return model;
 }
 
@@ -152,6 +155,29 @@ void BodyModel::setSegmentGeometry(int segment, const Eigen::Vector3d& joint_off
   Segment& s = segments_.at(segment);
   s.joint_offset = joint_offset;
   s.bone = bone;
+  fitLayout();
+}
+
+double BodyModel::size() const {
+  double total = 0;
+  for (const char* name : {"abdomen", "chest", "l_thigh", "l_shin"}) {
+    if (const int segment = findSegment(name); segment >= 0) total += segments_[segment].bone.norm();
+  }
+  return total;
+}
+
+void BodyModel::fitLayout() {
+  const double size_now = size();
+  const double girth = measured_size_ > 0 && size_now > 0 ? size_now / measured_size_ : 1.0;
+  for (std::size_t j = 0; j < blobs_.size(); ++j) {
+    const BlobLayout& measured = measured_blobs_[j];
+    const double bone_then = measured_bones_[measured.segment], bone_now = segments_[measured.segment].bone.norm();
+    const double along = bone_then > 0 && bone_now > 0 ? bone_now / bone_then : 1.0;
+    BlobLayout& blob = blobs_[j];
+    blob.sigma = {measured.sigma.x() * along, measured.sigma.y() * girth, measured.sigma.z() * girth};
+    blob.across = measured.across * girth;
+    blob.weight = measured.weight * along * girth * girth;  // 0 (∝ volume) stays 0
+  }
 }
 
 }  // namespace pirouette::body

@@ -75,13 +75,29 @@ class BodyModel {
   Eigen::VectorXd upperBounds() const;
   Eigen::VectorXd restPose() const;  // all zero, clamped into the bounds
 
-  // A subject's proportions: joint offsets and bones replaced segment by segment.
+  // A subject's proportions: joint offsets and bones replaced segment by segment. The blob
+  // layout follows (below).
   void setSegmentGeometry(int segment, const Eigen::Vector3d& joint_offset, const Eigen::Vector3d& bone);
 
+  // The subject's size: the lengths of the abdomen, chest, left thigh and left shin bones (those
+  // present). The studio scales its subject's girth by it (io/studio.h), and so does the layout.
+  double size() const;
+
  private:
+  // The layout for the present proportions from the one the file measured on its own: a blob's
+  // offset is a fraction of its bone already; its size along the bone scales with the bone, its
+  // size and offset across it with size() (girth), its weight with its volume. A body measured
+  // at other proportions keeps most of its shape: at the true poses of the CMU takes, the
+  // refinement from the truth moves the joints 17–22 mm on average with the layout so fitted,
+  // 24–33 with the file's sizes as they are (README, "The layout fitted to the subject").
+  void fitLayout();
+
   std::vector<Segment> segments_;
   std::vector<Dof> dofs_;
-  std::vector<BlobLayout> blobs_;
+  std::vector<BlobLayout> blobs_;           // for the present proportions
+  std::vector<BlobLayout> measured_blobs_;  // as the file gives them
+  std::vector<double> measured_bones_;      // each segment's bone length in the file
+  double measured_size_ = 0;
 };
 
 }  // namespace pirouette::body

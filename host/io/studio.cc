@@ -220,26 +220,12 @@ bool camouflages(const Eigen::Vector3f& material, const Eigen::Vector3f& surface
   return residual(shade, cos) < tolerance;
 }
 
-namespace {
-
-// The subject's size relative to the default model: trunk and leg bone lengths.
-double sizeOf(const body::BodyModel& model) {
-  double total = 0;
-  for (const char* name : {"abdomen", "chest", "l_thigh", "l_shin"}) {
-    const int segment = model.findSegment(name);
-    if (segment >= 0) total += model.segments()[segment].bone.norm();
-  }
-  return total;
-}
-
-}  // namespace
-
 Studio::Studio(body::BodyModel subject, SubjectSurface surface, std::vector<vision::Camera> cameras,
                const StudioOptions& options)
     : subject_(std::move(subject)), surface_(std::move(surface)), cameras_(std::move(cameras)), options_(options) {
   if (cameras_.empty()) throw Error("the studio needs at least one camera");
-  const double default_size = sizeOf(body::BodyModel::builtin());
-  radius_scale_ = default_size > 0 ? sizeOf(subject_) / default_size : 1.0;
+  const double default_size = body::BodyModel::builtin().size();
+  radius_scale_ = default_size > 0 ? subject_.size() / default_size : 1.0;
   buildRoom();
   views_.resize(cameras_.size());
   for (std::size_t c = 0; c < cameras_.size(); ++c) {

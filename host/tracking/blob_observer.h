@@ -97,7 +97,13 @@ struct ObserverOptions {
   // real failures); CMU 135_04 186.5 at 2, 174.2 at 2.5, 140.1 at 3 (60_12 and 94_13 flagged
   // nothing). (With the learned appearance in the refinements, an older tracker: 2 was kept,
   // as 2.5 and 3 raised the whole phrase's error at some seeds by up to 30 and 100 mm.)
-  double max_divergence = 2.5;
+  // 3 since the layout follows the subject's proportions (body/body_model.h): at 2.5, CMU
+  // 135_04's kick flagged frame 97 (D_KL 2.53–2.65) at three seeds of six, and each search
+  // recovered with the legs swapped, ~1 m off for 40 frames (310–316 mm average max-joint
+  // against 86–92 at the other seeds); at 3 no seed flags a frame and all six give 86–91 mm.
+  // The test phrase's first 150 frames are the same at both (none flagged); the whole phrase
+  // (seeds 1–3) 64.9, 66.3, 64.1 mm at 3.
+  double max_divergence = 3;
   int min_voxels = 100;          // fewer: nothing to track (lost)
   // More hull than this is no body (a person is ~0.07 m³, ~0.15 with the ghosts of 4 cameras):
   // the lights went out or the background changed, and the frame is lost.

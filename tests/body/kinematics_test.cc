@@ -65,6 +65,44 @@ TEST(BodyModel, BlobLinesMayPlaceTheBlobOffTheBoneAndWeighIt) {
   EXPECT_EQ(placed.blobs()[1].weight, 0.3);
 }
 
+// The studio scales its subject's parts along with the bones and their girth with size()
+// (io/studio.h), so a subject scaled by s everywhere is the default body scaled by s: its layout
+// must be the file's with every length × s and every weight × s³.
+TEST(BodyModel, TheLayoutFollowsTheSubjectsProportions) {
+  const BodyModel& file = BodyModel::builtin();
+  BodyModel scaled = file;
+  constexpr double kScale = 1.2;
+  for (std::size_t s = 0; s < file.segments().size(); ++s)
+    scaled.setSegmentGeometry(static_cast<int>(s), file.segments()[s].joint_offset * kScale, file.segments()[s].bone * kScale);
+  EXPECT_NEAR(scaled.size(), file.size() * kScale, 1e-12);
+  ASSERT_EQ(scaled.blobs().size(), file.blobs().size());
+  for (std::size_t j = 0; j < file.blobs().size(); ++j) {
+    const BlobLayout &was = file.blobs()[j], &now = scaled.blobs()[j];
+    EXPECT_EQ(now.offset, was.offset);  // a fraction of the bone already
+    EXPECT_TRUE(now.sigma.isApprox(was.sigma * kScale, 1e-12)) << j;
+    EXPECT_TRUE(now.across.isApprox(was.across * kScale, 1e-12)) << j;
+    EXPECT_NEAR(now.weight, was.weight * kScale * kScale * kScale, 1e-12) << j;
+  }
+  // One longer shin: its blob grows along the bone; across, every blob follows the size.
+  BodyModel long_shin = file;
+  const int shin = file.findSegment("l_shin");
+  long_shin.setSegmentGeometry(shin, file.segments()[shin].joint_offset, file.segments()[shin].bone * 1.5);
+  const double girth = long_shin.size() / file.size();
+  EXPECT_GT(girth, 1.0);
+  for (std::size_t j = 0; j < file.blobs().size(); ++j) {
+    const BlobLayout &was = file.blobs()[j], &now = long_shin.blobs()[j];
+    const double along = was.segment == shin ? 1.5 : 1.0;
+    EXPECT_NEAR(now.sigma.x(), was.sigma.x() * along, 1e-12) << j;
+    EXPECT_TRUE(now.sigma.tail<2>().isApprox(was.sigma.tail<2>() * girth, 1e-12)) << j;
+  }
+  // Back to the file's proportions: the file's layout, nothing accumulated.
+  long_shin.setSegmentGeometry(shin, file.segments()[shin].joint_offset, file.segments()[shin].bone);
+  for (std::size_t j = 0; j < file.blobs().size(); ++j) {
+    EXPECT_EQ(long_shin.blobs()[j].sigma, file.blobs()[j].sigma);
+    EXPECT_EQ(long_shin.blobs()[j].weight, file.blobs()[j].weight);
+  }
+}
+
 TEST(BodyModel, MalformedFilesGiveFileLineErrors) {
   const std::string header = "pirouette-body 1\nsegment pelvis - 0 0 0 0 0 0.1\nsegment leg pelvis 0 0 0 0 0 -0.4\n";
   const std::vector<std::pair<std::string, std::string>> cases = {

@@ -303,6 +303,10 @@ TEST_F(CliTrack, BadInputsAreClearErrors) {
   EXPECT_EQ(bad.exit_code, 2);
   EXPECT_NE(bad.err.find("--velocity-pull"), std::string::npos) << bad.err;
   EXPECT_FALSE(std::filesystem::exists(dir_ / "bad" / "track.jsonl"));
+  bad = runCli("track " + d + "/seq --model " + d + "/model.motion -o " + d + "/bad --max-divergence 0");
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_NE(bad.err.find("--max-divergence"), std::string::npos) << bad.err;
+  EXPECT_FALSE(std::filesystem::exists(dir_ / "bad" / "track.jsonl"));
 }
 
 }  // namespace
