@@ -100,9 +100,10 @@ struct ObserverOptions {
   // 3 since the layout follows the subject's proportions (body/body_model.h): at 2.5, CMU
   // 135_04's kick flagged frame 97 (D_KL 2.53–2.65) at three seeds of six, and each search
   // recovered with the legs swapped, ~1 m off for 40 frames (310–316 mm average max-joint
-  // against 86–92 at the other seeds); at 3 no seed flags a frame and all six give 86–91 mm.
+  // against 86–92 at the other seeds); at 3 frame 97 is not flagged (frame 138 is, D_KL 3.13–3.30,
+  // at four seeds, and its search recovers) and all six give 86–91 mm.
   // The test phrase's first 150 frames are the same at both (none flagged); the whole phrase
-  // (seeds 1–3) 64.9, 66.3, 64.1 mm at 3.
+  // (seeds 1–3) 64.9, 66.3, 64.1 mm at 3, 64.0 on average at 2.5.
   double max_divergence = 3;
   int min_voxels = 100;          // fewer: nothing to track (lost)
   // More hull than this is no body (a person is ~0.07 m³, ~0.15 with the ghosts of 4 cameras):
