@@ -147,6 +147,7 @@ struct Totals {
   int errors = 0;                                             // frames refined from a track's pose with ground truth
   double error_given_m = 0, error_refined_m = 0;              // Σ over them of the points' mean error
   double worst_given_m = 0, worst_refined_m = 0;              // Σ over them of the points' largest error
+  int truth_above_given = 0, truth_above_refined = 0;          // of them, where the truth scores higher
 };
 
 class BlobsRun {
@@ -199,6 +200,9 @@ class BlobsRun {
         fmt::print(" refine_truth_error_mm={:.1f}->{:.1f} refine_truth_max_mm={:.1f}->{:.1f}", totals_.error_given_m * 1e3 / totals_.errors,
                    totals_.error_refined_m * 1e3 / totals_.errors, totals_.worst_given_m * 1e3 / totals_.errors,
                    totals_.worst_refined_m * 1e3 / totals_.errors);
+      if (totals_.errors > 0)
+        fmt::print(" truth_scores_higher={}/{}:{}/{}", totals_.truth_above_given, totals_.errors, totals_.truth_above_refined,
+                   totals_.errors);
     }
     fmt::print("\n");
   }
@@ -279,8 +283,8 @@ class BlobsRun {
     const vision::AppearanceModel& appearance =
         cli_.refine_geometry == "layout" ? observer_.skeletalAppearance() : observer_.appearance();
     const tracking::PoseRefiner refiner(subject_, appearance, voxels, cli_.refine_options);
-    double refined_likelihood = 0;
-    const Eigen::VectorXd refined = refiner.refine(given, &refined_likelihood);
+    double refined_score = 0;
+    const Eigen::VectorXd refined = refiner.refine(given, &refined_score);
     const auto from = body::forwardKinematics(subject_, given), to = body::forwardKinematics(subject_, refined);
     Json shifts = Json::object();
     Eigen::Vector3d offset = Eigen::Vector3d::Zero();
@@ -308,6 +312,11 @@ class BlobsRun {
       result["error_refined_m"] = refined_error;
       result["worst_given_m"] = given_worst;
       result["worst_refined_m"] = refined_worst;
+      // Whether the refiner's score tells the truth from the given pose (a track's): above both.
+      const double truth_score = refiner.score(truth->second);
+      result["score_truth"] = truth_score;
+      totals_.truth_above_given += truth_score > refiner.score(given);
+      totals_.truth_above_refined += truth_score > refined_score;
       totals_.error_given_m += given_error, totals_.error_refined_m += refined_error, ++totals_.errors;
       totals_.worst_given_m += given_worst, totals_.worst_refined_m += refined_worst;
     }
@@ -315,7 +324,9 @@ class BlobsRun {
     totals_.refine_shift_m += shift;
     totals_.refine_offset_m += offset;
     result["log_likelihood_given"] = refiner.logLikelihood(given);
-    result["log_likelihood_refined"] = refined_likelihood;
+    result["log_likelihood_refined"] = refiner.logLikelihood(refined);
+    result["score_given"] = refiner.score(given);  // L less the silhouettes' term: what the refinement climbs
+    result["score_refined"] = refined_score;
     result["joint_shift_m"] = shift;
     result["offset_m"] = {offset.x(), offset.y(), offset.z()};
     result["joints_m"] = std::move(shifts);

@@ -153,7 +153,9 @@ TEST_F(CliBlobs, RefiningTheGivenPosesFindsWhereTheLikelihoodPutsThem) {
   for (const auto& line : frames(low_out)) {
     const auto& refine = line.at("refine");
     EXPECT_NEAR(refine.at("offset_m")[2].get<double>(), 0.04, 0.012) << line.at("frame");
-    EXPECT_GT(refine.at("log_likelihood_refined").get<double>(), refine.at("log_likelihood_given").get<double>()) << line.at("frame");
+    EXPECT_GT(refine.at("score_refined").get<double>(), refine.at("score_given").get<double>()) << line.at("frame");
+    // The truth 4 cm above: the refinement climbed toward it, and it still scores above the given pose.
+    EXPECT_GT(refine.at("score_truth").get<double>(), refine.at("score_given").get<double>()) << line.at("frame");
   }
 }
 
