@@ -74,7 +74,23 @@ struct RefineOptions {
   // (a foot's tip 83 mm off) the error grew. Hence 0. Tried and worse: ghosts in the limb search
   // too (seeds 1–3: 213 / 83 / 409 / 111 mm); a ghost at the outliers' density (295 / 218 / 622
   // / 250); at the shell's density without its colour (184 / 89 / 227 / 77).
-  double ghost_sigma = 0;
+  // 1.25 since the layout follows the subject (body/body_model.h), with silhouette_pull 1.5: the
+  // rays that pass no blob pull back the limbs whose voxels a wrong pose takes as ghosts. At the
+  // true poses (frames 0:60, 60_12 / 94_13 / 135_04 / the test phrase) the joints then move 11.5 /
+  // 16.8 / 18.1 / 14.1 mm against 17.4 / 22.1 / 20.3 / 17.8 without ghosts. Tracking (VLMM, 150
+  // frames, average max-joint mm, seeds 1–3 unless said; 60_12 / 94_13 / 135_04 / test phrase):
+  //   no ghosts, pull 1 (before)          141.2 / 55.9 / 88.3 / 57.6 (seeds 1–6 146.5 / 55.8 / 88.1 / 57.7)
+  //   1.75, pull 1                        169.6 / 53.3 / 85.5 / 51.2 (60_12's forearms lost)
+  //   2.5, pull 1                         163.7 / 53.7 / 86.3 / 56.3
+  //   1.75, pull 2 / 3                    153.2 / 55.9 / 78.4 / 46.8; 158.9 / 61.9 / 233.2 / 50.1
+  //   1.5, pull 2 / 1.5                   145.9 / 52.0 / 79.5 / 45.8; 144.6 / 51.7 / 76.1 / 45.4
+  //   1.25, pull 1 / 2                    138.9 / 50.1 / 75.9 / 50.2; 124.4 / 50.1 / 79.2 / 49.5
+  //   1, pull 1.5 / 2                     123.4 / 52.8 / 83.8 / 55.0; 127.6 / 54.2 / 85.3 / 55.3
+  //   1.25, pull 1.5 (the defaults)       124.4 / 49.5 / 76.4 / 49.0; seeds 1–6 132.5 / 49.5 / 77.6 /
+  //                                       49.5, the whole phrase (seeds 1–3) 56.0 against 65.1
+  // No pull without ghosts helped as much (pull 2: 60_12 143.3, the test phrase 56.8). Cost: none
+  // measurable (94_13 seed 1, alternated: 34.2, 35.8 fps without, 34.0, 37.4 with).
+  double ghost_sigma = 1.25;
   // The silhouettes: a pose whose blobs leave part of the cameras' silhouettes uncovered explains
   // less of what they saw. Every ⌊n / limb_voxels⌋-th voxel's ray from every camera (the hull
   // projects onto the silhouettes) is missed when it passes no blob within silhouette_sigma
@@ -105,9 +121,12 @@ struct RefineOptions {
   // pulling the blob nearest the voxel, tracked worse on the first seeds and was not finished.
   // Cost: the estimate's median 8.5 → 10.1 ms a frame on 94_13 (seeds 1–3 side by side, 33.4–37.4
   // fps → 30.9–33.9).
+  // (The table above predates the fitted layout. With it, no ghosts and pull 1, weight 1 / 3 gave
+  // 159.9 / 57.8 / 91.7 / 60.9 and 142.5 / 55.3 / 88.5 / 59.1, seeds 1–3, against 141.2 / 55.9 /
+  // 88.3 / 57.6 at 2. The pull is 1.5 since the ghosts: ghost_sigma has why.)
   double silhouette_weight = 2;
   double silhouette_sigma = 2;
-  double silhouette_pull = 1;
+  double silhouette_pull = 1.5;
 };
 
 class PoseRefiner {

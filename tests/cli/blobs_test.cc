@@ -181,8 +181,9 @@ TEST_F(CliBlobs, TheGhostsOfThePosesOwnHullKeepTheRefinementNearerTheTruth) {
 // Limbs the voxels alone do not bring back: the poses given with the left arm lowered 0.6 rad
 // and the right forearm bent 1 rad more. Refined from them, the pose comes nearer the truth with
 // the silhouettes' term (the rays through the arms' true place that no blob meets score and
-// pull) than on the voxels alone. Here (frames 20–24) the worst point is 249 mm off before, 91
-// after on the voxels alone, 69 with the silhouettes. On `make demo`'s test phrase, frames 20–39:
+// pull) than on the voxels alone (both without the hull's ghosts, ghost_sigma 0, as measured).
+// Here (frames 20–24) the worst point is 249 mm off before, 91 after on the voxels alone, 69 with
+// the silhouettes (pull 1). On `make demo`'s test phrase, frames 20–39:
 // 249 → 103 and 71 (the mean 28.7 → 27.3 and 21.3 mm); the arm alone lowered or raised, or the
 // forearm alone bent, 96–104 against 69–73.
 TEST_F(CliBlobs, TheSilhouettesBringBackWhatTheVoxelsDoNot) {
@@ -193,11 +194,11 @@ TEST_F(CliBlobs, TheSilhouettesBringBackWhatTheVoxelsDoNot) {
   const auto learning = runCli("blobs " + (dir_ / "seq").string() + " -o " + learned.string() + " --frames 0:8");
   ASSERT_EQ(learning.exit_code, 0) << learning.err;
   // The worst point's error, mm, averaged over the frames: given, then refined.
-  const auto worst = [&](const std::string& weight) {
-    const fs::path out = dir_ / ("silhouettes_" + weight);
+  const auto worst = [&](const std::string& weight, const std::string& options = " --ghost-sigma 0") {
+    const fs::path out = dir_ / ("silhouettes_" + weight + std::to_string(options.size()));
     const auto result = runCli("blobs " + (dir_ / "seq").string() + " -o " + out.string() + " --frames " + std::to_string(kEventFirst) +
                                ":" + std::to_string(kEventEnd) + " --poses " + wrong.string() + " --appearance " +
-                               (learned / "appearance.txt").string() + " --refine --silhouette-weight " + weight);
+                               (learned / "appearance.txt").string() + " --refine --silhouette-weight " + weight + options);
     EXPECT_EQ(result.exit_code, 0) << result.err;
     const std::string key = "refine_truth_max_mm=";
     const std::size_t at = result.out.find(key);
@@ -210,6 +211,10 @@ TEST_F(CliBlobs, TheSilhouettesBringBackWhatTheVoxelsDoNot) {
   EXPECT_GT(given, 200.0);
   EXPECT_EQ(given, given_again);
   EXPECT_LT(with_silhouettes, 0.85 * voxels_alone) << "given " << given << " mm, voxels alone " << voxels_alone;
+  // The defaults, with the hull's ghosts as well (ghost_sigma), bring the limbs back too: here
+  // 77.9 mm (75.6 with ghosts on the voxels alone: on these frames the ghosts alone do as well).
+  const auto [given_once_more, with_ghosts] = worst("2", "");
+  EXPECT_LT(with_ghosts, 0.4 * given_once_more) << "with the silhouettes alone " << with_silhouettes << " mm";
 }
 
 // The studio's shirt has short sleeves: each upper arm is blue at the shoulder, skin at the
