@@ -89,7 +89,7 @@ class BodyModel {
   // size and offset across it with size() (girth), its weight with its volume. A body measured
   // at other proportions keeps most of its shape: at the true poses of the CMU takes, the
   // refinement from the truth moves the joints 17–22 mm on average with the layout so fitted,
-  // 24–33 with the file's sizes as they are (README, "The layout fitted to the subject").
+  // 24–33 with the file's sizes as they are (README, "The layout follows the subject").
   void fitLayout();
 
   std::vector<Segment> segments_;
