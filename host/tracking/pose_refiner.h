@@ -123,7 +123,9 @@ struct RefineOptions {
   // fps → 30.9–33.9).
   // (The table above predates the fitted layout. With it, no ghosts and pull 1, weight 1 / 3 gave
   // 159.9 / 57.8 / 91.7 / 60.9 and 142.5 / 55.3 / 88.5 / 59.1, seeds 1–3, against 141.2 / 55.9 /
-  // 88.3 / 57.6 at 2. The pull is 1.5 since the ghosts: ghost_sigma has why.)
+  // 88.3 / 57.6 at 2. The pull is 1.5 since the ghosts: ghost_sigma has why. With the ghosts and
+  // that pull, weight 3 gave 151.7 / 49.3 / 77.2 / 49.2, sigma 1.5 148.2 / 50.4 / 71.3 / 54.2,
+  // sigma 2.5 140.9 / 66.3 / 93.5 / 57.9, against 124.4 / 49.5 / 76.4 / 49.0 at weight 2, sigma 2.)
   double silhouette_weight = 2;
   double silhouette_sigma = 2;
   double silhouette_pull = 1.5;

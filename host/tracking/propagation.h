@@ -62,7 +62,9 @@ struct PropagationOptions {
   // the kick at seed 4 (390 mm) and the whole phrase gave 65.9. With λ 0.2, pulls 0.3 and 0.5
   // gave 60_12 138.7 and 139.2, 135_04 115.0 and 108.5. Giving the particles moved onto the
   // estimate its change since the last frame as their velocities instead was worse (60_12 169.8,
-  // 135_04 206.7).
+  // 135_04 206.7). With the hull's ghosts in the refinement (pose_refiner.h), seeds 1–3, 60_12 /
+  // 94_13 / 135_04 / the test phrase: 0.3 gave 125.4 / 49.2 / 160.8 (seed 3 lost the kick, 313
+  // mm) / 49.8, 0.7 140.8 / 49.8 / 77.8 / 49.4, against 124.4 / 49.5 / 76.4 / 49.0 at 0.5.
   double velocity_pull = 0.5;
 };
 
