@@ -285,6 +285,7 @@ class BlobsRun {
     const tracking::PoseRefiner refiner(subject_, appearance, voxels, cli_.refine_options);
     double refined_score = 0;
     const Eigen::VectorXd refined = refiner.refine(given, &refined_score);
+    const double given_score = refiner.score(given);
     const auto from = body::forwardKinematics(subject_, given), to = body::forwardKinematics(subject_, refined);
     Json shifts = Json::object();
     Eigen::Vector3d offset = Eigen::Vector3d::Zero();
@@ -315,7 +316,7 @@ class BlobsRun {
       // Whether the refiner's score tells the truth from the given pose (a track's): above both.
       const double truth_score = refiner.score(truth->second);
       result["score_truth"] = truth_score;
-      totals_.truth_above_given += truth_score > refiner.score(given);
+      totals_.truth_above_given += truth_score > given_score;
       totals_.truth_above_refined += truth_score > refined_score;
       totals_.error_given_m += given_error, totals_.error_refined_m += refined_error, ++totals_.errors;
       totals_.worst_given_m += given_worst, totals_.worst_refined_m += refined_worst;
@@ -325,7 +326,7 @@ class BlobsRun {
     totals_.refine_offset_m += offset;
     result["log_likelihood_given"] = refiner.logLikelihood(given);
     result["log_likelihood_refined"] = refiner.logLikelihood(refined);
-    result["score_given"] = refiner.score(given);  // L less the silhouettes' term: what the refinement climbs
+    result["score_given"] = given_score;  // L less the silhouettes' term: what the refinement climbs
     result["score_refined"] = refined_score;
     result["joint_shift_m"] = shift;
     result["offset_m"] = {offset.x(), offset.y(), offset.z()};

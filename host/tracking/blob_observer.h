@@ -102,8 +102,8 @@ struct ObserverOptions {
   // recovered with the legs swapped, ~1 m off for 40 frames (310–316 mm average max-joint
   // against 86–92 at the other seeds); at 3 frame 97 is not flagged (frame 138 is, D_KL 3.13–3.30,
   // at four seeds, and its search recovers) and all six give 86–91 mm.
-  // The test phrase's first 150 frames are the same at both (none flagged); the whole phrase
-  // (seeds 1–3) 64.9, 66.3, 64.1 mm at 3, 64.0 on average at 2.5. With the hull's ghosts in the
+  // The test phrase's first 150 frames are the same at both (seeds 1–3, none flagged); the whole
+  // phrase (seeds 1–3) 64.9, 66.3, 64.1 mm at 3, 64.0 on average at 2.5. With the hull's ghosts in the
   // refinement (pose_refiner.h) the threshold hardly matters: 2.5 / 3 / 3.5 gave 135_04 76.3 /
   // 76.4 / 75.4 mm (seeds 1–3), 60_12, 94_13 and the test phrase the same at all three.
   double max_divergence = 3;

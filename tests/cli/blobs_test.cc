@@ -194,11 +194,11 @@ TEST_F(CliBlobs, TheSilhouettesBringBackWhatTheVoxelsDoNot) {
   const auto learning = runCli("blobs " + (dir_ / "seq").string() + " -o " + learned.string() + " --frames 0:8");
   ASSERT_EQ(learning.exit_code, 0) << learning.err;
   // The worst point's error, mm, averaged over the frames: given, then refined.
-  const auto worst = [&](const std::string& weight, const std::string& options = " --ghost-sigma 0") {
-    const fs::path out = dir_ / ("silhouettes_" + weight + std::to_string(options.size()));
+  const auto worst = [&](const std::string& weight, const std::string& ghost_sigma = "0") {
+    const fs::path out = dir_ / ("silhouettes_" + weight + "_ghosts_" + ghost_sigma);
     const auto result = runCli("blobs " + (dir_ / "seq").string() + " -o " + out.string() + " --frames " + std::to_string(kEventFirst) +
                                ":" + std::to_string(kEventEnd) + " --poses " + wrong.string() + " --appearance " +
-                               (learned / "appearance.txt").string() + " --refine --silhouette-weight " + weight + options);
+                               (learned / "appearance.txt").string() + " --refine --silhouette-weight " + weight + " --ghost-sigma " + ghost_sigma);
     EXPECT_EQ(result.exit_code, 0) << result.err;
     const std::string key = "refine_truth_max_mm=";
     const std::size_t at = result.out.find(key);
@@ -211,9 +211,9 @@ TEST_F(CliBlobs, TheSilhouettesBringBackWhatTheVoxelsDoNot) {
   EXPECT_GT(given, 200.0);
   EXPECT_EQ(given, given_again);
   EXPECT_LT(with_silhouettes, 0.85 * voxels_alone) << "given " << given << " mm, voxels alone " << voxels_alone;
-  // The defaults, with the hull's ghosts as well (ghost_sigma), bring the limbs back too: here
+  // With the hull's ghosts as well (ghost_sigma's default, 1.25) the limbs come back too: here
   // 77.9 mm (75.6 with ghosts on the voxels alone: on these frames the ghosts alone do as well).
-  const auto [given_once_more, with_ghosts] = worst("2", "");
+  const auto [given_once_more, with_ghosts] = worst("2", "1.25");
   EXPECT_LT(with_ghosts, 0.4 * given_once_more) << "with the silhouettes alone " << with_silhouettes << " mm";
 }
 
